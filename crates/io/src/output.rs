@@ -1,0 +1,59 @@
+//! Output files that appear only when complete: written beside the target, renamed on success.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// A file being written: a temporary beside `target`, removed if dropped before [`commit`](Output::commit).
+pub(crate) struct Output {
+    temp: tempfile::NamedTempFile,
+    target: PathBuf,
+}
+
+impl Output {
+    pub(crate) fn create(target: &Path) -> Result<Output> {
+        let dir = match target.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let temp = tempfile::Builder::new()
+            .prefix(&format!(".{name}."))
+            .suffix(".partial")
+            .tempfile_in(dir)
+            .map_err(|e| Error::io(target, e))?;
+        Ok(Output { temp, target: target.to_path_buf() })
+    }
+
+    /// A second handle on the temporary file, for writers that own their file.
+    pub(crate) fn file(&self) -> Result<File> {
+        self.temp.as_file().try_clone().map_err(|e| Error::io(&self.target, e))
+    }
+
+    /// Flushes to disk and renames onto the target.
+    pub(crate) fn commit(self) -> Result<()> {
+        self.temp.as_file().sync_all().map_err(|e| Error::io(&self.target, e))?;
+        self.temp.persist(&self.target).map_err(|e| Error::io(&self.target, e.error))?;
+        Ok(())
+    }
+}
+
+/// True when `a` and `b` name the same existing file (same device and inode), however they are spelled.
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        match (std::fs::metadata(a), std::fs::metadata(b)) {
+            (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        match (a.canonicalize(), b.canonicalize()) {
+            (Ok(x), Ok(y)) => x == y,
+            _ => false,
+        }
+    }
+}

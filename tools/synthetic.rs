@@ -1,0 +1,80 @@
+//! A deterministic synthetic airborne scan, shared by tests, benches and the README sample (included with
+//! `#[path]`, so it is not part of any crate's API).
+//!
+//! Ground is a gently rolling surface over a `side × side` metre square at UTM-like offsets, with a flat-roofed
+//! building in the middle; every point has intensity, returns, classification (2 ground, 6 building), GPS time,
+//! scan angle, point source id and RGB, so every LAS point format 3 field is exercised.
+#![allow(dead_code)]
+
+use std::path::Path;
+
+/// splitmix64: tiny, deterministic, good enough for test data.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Rng {
+        Rng(seed)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}
+
+/// The scan's points, in acquisition order.
+pub fn scan_points(n: usize, seed: u64) -> Vec<las::Point> {
+    let mut rng = Rng::new(seed);
+    let side = (n as f64).sqrt() * 0.5; // two points per square metre
+    let (ox, oy) = (500_000.0, 4_100_000.0);
+    (0..n)
+        .map(|i| {
+            let x = rng.uniform() * side;
+            let y = rng.uniform() * side;
+            let ground = 100.0 + 2.0 * (x * 0.05).sin() + 1.5 * (y * 0.07).cos();
+            let in_building = (x - side * 0.5).abs() < side * 0.1 && (y - side * 0.5).abs() < side * 0.15;
+            let z = if in_building { ground + 8.0 } else { ground } + (rng.uniform() - 0.5) * 0.05;
+            let class = if in_building { 6 } else { 2 };
+            let shade = ((z - 95.0) * 4000.0).clamp(0.0, 65535.0) as u16;
+            las::Point {
+                x: ((ox + x) * 100.0).round() / 100.0,
+                y: ((oy + y) * 100.0).round() / 100.0,
+                z: (z * 100.0).round() / 100.0,
+                intensity: (rng.next_u64() % 4096) as u16,
+                return_number: 1,
+                number_of_returns: 1,
+                classification: las::point::Classification::new(class).expect("valid class"),
+                scan_angle: ((rng.next_u64() % 41) as f32) - 20.0,
+                point_source_id: 7,
+                gps_time: Some(300_000.0 + i as f64 * 1e-5),
+                color: Some(las::Color { red: shade, green: shade / 2, blue: 65535 - shade }),
+                ..Default::default()
+            }
+        })
+        .collect()
+}
+
+/// Writes the scan as LAS 1.2 point format 3 (LAZ when `path` ends in `.laz`).
+pub fn write_scan(path: &Path, n: usize, seed: u64) {
+    let mut builder = las::Builder::from((1, 2));
+    builder.point_format = las::point::Format::new(3).expect("format 3");
+    builder.point_format.is_compressed = path.extension().is_some_and(|e| e == "laz");
+    let t = |offset| las::Transform { scale: 0.01, offset };
+    builder.transforms = las::Vector { x: t(500_000.0), y: t(4_100_000.0), z: t(0.0) };
+    builder.generating_software = "pointclean synthetic".into();
+    builder.system_identifier = "synthetic scan".into();
+    // No creation date, so the same call always writes the same bytes.
+    builder.date = None;
+    let header = builder.into_header().expect("valid header");
+    let mut writer = las::Writer::from_path(path, header).expect("create scan file");
+    for p in scan_points(n, seed) {
+        writer.write_point(p).expect("write point");
+    }
+    writer.close().expect("close scan file");
+}

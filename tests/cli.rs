@@ -1,0 +1,168 @@
+//! End-to-end tests of the `pointclean` binary on generated files and the shipped sample.
+
+#[path = "../tools/synthetic.rs"]
+mod synthetic;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_pointclean"))
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("run pointclean")
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A failed run: non-zero exit, exactly one line on stderr naming `needle`.
+fn assert_one_line_error(o: &Output, needle: &str) {
+    assert!(!o.status.success(), "expected failure, got success");
+    let err = stderr(o);
+    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err:?}");
+    assert!(err.starts_with("pointclean: ") && err.contains(needle), "{err:?} lacks {needle:?}");
+}
+
+#[test]
+fn the_shipped_sample_is_reproduced_by_its_generator() {
+    let tmp = tempfile::tempdir().unwrap();
+    let fresh = tmp.path().join("sample.laz");
+    let status = Command::new(env!("CARGO"))
+        .args(["run", "-q", "-p", "pointclean-io", "--example", "make_sample", "--"])
+        .arg(&fresh)
+        .current_dir(repo())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let committed = std::fs::read(repo().join("tests/data/sample_scan.laz")).unwrap();
+    assert!(committed == std::fs::read(&fresh).unwrap(), "tests/data/sample_scan.laz is stale: rerun make_sample");
+}
+
+#[test]
+fn info_describes_the_sample_in_text_and_json() {
+    let sample = repo().join("tests/data/sample_scan.laz");
+    let o = run(&["info", sample.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8(o.stdout).unwrap();
+    for needle in ["LAZ 1.2, point format 3", "points:      1000", "scale:       0.01 0.01 0.01", "gps_time (double)", "classes:     2:"] {
+        assert!(text.contains(needle), "{needle:?} not in\n{text}");
+    }
+    let o = run(&["info", "--json", sample.to_str().unwrap()]);
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = &v[0];
+    assert_eq!(r["points"], 1000);
+    assert_eq!(r["point_format"], 3);
+    assert_eq!(r["version"], "1.2");
+    let classes = r["classification"].as_object().unwrap();
+    let total: u64 = classes.values().map(|c| c.as_u64().unwrap()).sum();
+    assert_eq!(total, 1000);
+    assert!(r["bbox"][0][0].as_f64().unwrap() >= 500_000.0);
+}
+
+#[test]
+fn info_reports_crs_of_real_files() {
+    let f = repo().join("../shared/data/las/test1_4.las");
+    if !f.exists() {
+        eprintln!("skipping: {} is absent", f.display());
+        return;
+    }
+    let o = run(&["info", "--json", f.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v[0]["crs"]["wkt"].as_str().unwrap().contains("New Mexico"));
+    assert_eq!(v[0]["classification"]["2"], 1000);
+}
+
+#[test]
+fn convert_round_trips_and_reports() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("scan.las");
+    synthetic::write_scan(&src, 3000, 5);
+    let laz = tmp.path().join("scan.laz");
+    let back = tmp.path().join("back.las");
+    let o = run(&["convert", src.to_str().unwrap(), laz.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("converted 3000 points"));
+    assert!(run(&["convert", laz.to_str().unwrap(), back.to_str().unwrap(), "--chunk-points", "100"]).status.success());
+    let records = |p: &Path| {
+        let (_, all) = pointclean_read(p);
+        all
+    };
+    assert!(records(&src) == records(&back), "LAS→LAZ→LAS changed a record");
+    assert!(std::fs::metadata(&laz).unwrap().len() < std::fs::metadata(&src).unwrap().len());
+}
+
+fn pointclean_read(p: &Path) -> (u64, Vec<u8>) {
+    // Raw records after the header: compare LAS bodies byte for byte.
+    let bytes = std::fs::read(p).unwrap();
+    let offset = u32::from_le_bytes(bytes[96..100].try_into().unwrap()) as usize;
+    let count = u32::from_le_bytes(bytes[107..111].try_into().unwrap()) as u64;
+    (count, bytes[offset..].to_vec())
+}
+
+#[test]
+fn convert_refuses_to_overwrite_its_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("a.las");
+    synthetic::write_scan(&src, 100, 1);
+    let before = std::fs::read(&src).unwrap();
+    let o = run(&["convert", src.to_str().unwrap(), src.to_str().unwrap()]);
+    assert_one_line_error(&o, "refusing to overwrite the input");
+    // The same file spelt differently.
+    let other = format!("{}/./a.las", tmp.path().display());
+    let o = run(&["convert", src.to_str().unwrap(), &other]);
+    assert_one_line_error(&o, "refusing to overwrite the input");
+    assert_eq!(before, std::fs::read(&src).unwrap());
+}
+
+#[test]
+fn bad_input_is_one_line_nonzero_and_leaves_no_output() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out.las");
+    let o = run(&["convert", "/nonexistent/x.las", out.to_str().unwrap()]);
+    assert_one_line_error(&o, "/nonexistent/x.las");
+    // A PLY whose body is cut short: the error names the file and the byte; nothing is left behind.
+    let bad = tmp.path().join("bad.ply");
+    let mut b = b"ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+    b.extend(std::iter::repeat_n(0u8, 12 * 999));
+    std::fs::write(&bad, &b).unwrap();
+    let o = run(&["convert", bad.to_str().unwrap(), out.to_str().unwrap()]);
+    assert_one_line_error(&o, "bad.ply: truncated at byte");
+    assert_eq!(std::fs::read(&bad).unwrap(), b, "input modified");
+    let left: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(left, vec![std::ffi::OsString::from("bad.ply")], "output or temporary left behind");
+    // Unknown output extension, and info on a non-point file.
+    let o = run(&["convert", bad.to_str().unwrap(), tmp.path().join("x.doc").to_str().unwrap()]);
+    assert!(!o.status.success());
+    let o = run(&["info", bad.to_str().unwrap()]);
+    assert_one_line_error(&o, "bad.ply");
+}
+
+#[test]
+fn stdin_and_stdout_streams() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("from_stdin.ply");
+    let mut child = bin()
+        .args(["convert", "-", out.to_str().unwrap()])
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(b"# x y z intensity\n1 2 3 4\n5 6 7 8\n").unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&["convert", out.to_str().unwrap(), "-", "--format", "xyz"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(String::from_utf8(o.stdout).unwrap(), "# x y z intensity\n1 2 3 4\n5 6 7 8\n");
+    let o = run(&["convert", out.to_str().unwrap(), "-", "--format", "las"]);
+    assert_one_line_error(&o, "stdout");
+}

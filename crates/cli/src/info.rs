@@ -189,8 +189,16 @@ fn print_text(r: &Report) {
         _ => println!("  points:      {}", r.points),
     }
     if let Some([lo, hi]) = r.bbox {
-        println!("  bbox min:    {} {} {}", lo[0], lo[1], lo[2]);
-        println!("  bbox max:    {} {} {}", hi[0], hi[1], hi[2]);
+        // LAS coordinates are shown to their scale's precision; floats as stored.
+        let show = |v: &[f64; 3]| match r.scale {
+            Some(s) => (0..3)
+                .map(|k| format!("{:.*}", (-s[k].log10()).ceil().clamp(0.0, 12.0) as usize, v[k]))
+                .collect::<Vec<_>>()
+                .join(" "),
+            None => format!("{} {} {}", v[0], v[1], v[2]),
+        };
+        println!("  bbox min:    {}", show(&lo));
+        println!("  bbox max:    {}", show(&hi));
         let d = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
         println!("  diagonal:    {d}");
     }

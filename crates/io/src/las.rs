@@ -26,7 +26,12 @@ pub struct LasSource {
     info: SourceInfo,
     next: u64,
     total: u64,
+    /// One cache-sized piece of records.
+    scratch: PointData,
 }
+
+/// Size of the pieces a chunk is read in (fits in L2/L3 alongside its decoded coordinates).
+const SUBCHUNK_BYTES: usize = 1 << 20;
 
 impl LasSource {
     /// Opens `path`, checking up front that an uncompressed file really holds the points its header declares.
@@ -66,7 +71,8 @@ impl LasSource {
             las_header: Some(header),
             ply: None,
         };
-        Ok(LasSource { reader, info, next: 0, total })
+        let scratch = PointDataBuilder::new().for_header(reader.header()).build();
+        Ok(LasSource { reader, info, next: 0, total, scratch })
     }
 }
 
@@ -91,14 +97,25 @@ impl PointSource for LasSource {
         let truncated = |at: u64| {
             Error::truncated(&self.info.path, Location::Point(at), format!("the header declares {} points", self.total))
         };
-        let got = self.reader.fill_points(want, &mut data).map_err(|e| match e {
-            las::Error::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => truncated(self.next),
-            e => las_err(&self.info.path, Location::Point(self.next), e),
-        })?;
-        if got < want {
-            return Err(truncated(self.next + got));
+        // Read in cache-sized pieces and decode each while it is hot, instead of a second pass over the chunk.
+        let record_len = data.record_len();
+        let bytes = data.resize_for(want as usize);
+        let piece = SUBCHUNK_BYTES.div_ceil(record_len).max(1) as u64;
+        let mut got = 0u64;
+        while got < want {
+            let n = piece.min(want - got);
+            let read = self.reader.fill_points(n, &mut self.scratch).map_err(|e| match e {
+                las::Error::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => truncated(self.next + got),
+                e => las_err(&self.info.path, Location::Point(self.next + got), e),
+            })?;
+            if read < n {
+                return Err(truncated(self.next + got + read));
+            }
+            let at = got as usize * record_len;
+            bytes[at..at + self.scratch.raw_bytes().len()].copy_from_slice(self.scratch.raw_bytes());
+            decode_xyz(&self.scratch, &mut chunk.xyz);
+            got += read;
         }
-        decode_xyz(&data, &mut chunk.xyz);
         chunk.index.extend(self.next..self.next + got);
         self.next += got;
         chunk.attributes = Attributes::Las(data);
@@ -110,17 +127,17 @@ fn las_err(path: &Path, location: Location, source: las::Error) -> Error {
     Error::Las { path: path.to_path_buf(), location, source }
 }
 
-/// Decodes the scaled integer coordinates of every record.
+/// Decodes the scaled integer coordinates of every record (appending to `out`).
 fn decode_xyz(data: &PointData, out: &mut Vec<[f64; 3]>) {
     let t = data.transforms();
-    let (tx, ty, tz) = (t.x, t.y, t.z);
+    let (sx, sy, sz) = (t.x.scale, t.y.scale, t.z.scale);
+    let (ox, oy, oz) = (t.x.offset, t.y.offset, t.z.offset);
     let rl = data.record_len();
-    out.reserve(data.len());
-    for rec in data.raw_bytes().chunks_exact(rl) {
-        let x = i32::from_le_bytes([rec[0], rec[1], rec[2], rec[3]]);
-        let y = i32::from_le_bytes([rec[4], rec[5], rec[6], rec[7]]);
-        let z = i32::from_le_bytes([rec[8], rec[9], rec[10], rec[11]]);
-        out.push([tx.direct(x), ty.direct(y), tz.direct(z)]);
+    let start = out.len();
+    out.resize(start + data.len(), [0.0; 3]);
+    let int = |b: &[u8]| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64;
+    for (p, rec) in out[start..].iter_mut().zip(data.raw_bytes().chunks_exact(rl)) {
+        *p = [int(&rec[0..4]) * sx + ox, int(&rec[4..8]) * sy + oy, int(&rec[8..12]) * sz + oz];
     }
 }
 

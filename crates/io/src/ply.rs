@@ -548,11 +548,34 @@ fn decode_binary(
             });
         }
         chunk.xyz.push(p);
-        for (c, &(o, t)) in cols.iter_mut().zip(&layout.dims) {
-            c.push(t.decode(&rec[o..], be));
-        }
+    }
+    // Column by column, so that each inner loop is specialised to one type.
+    for (c, &(o, t)) in cols.iter_mut().zip(&layout.dims) {
+        extend_column(c, body, rl, o, t, be);
     }
     Ok(())
+}
+
+fn extend_column(col: &mut Vec<f64>, body: &[u8], rl: usize, o: usize, ty: ScalarType, be: bool) {
+    macro_rules! go {
+        ($t:ty, $n:expr) => {
+            col.extend(body.chunks_exact(rl).map(|r| {
+                let mut a = [0u8; $n];
+                a.copy_from_slice(&r[o..o + $n]);
+                (if be { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }) as f64
+            }))
+        };
+    }
+    match ty {
+        ScalarType::I8 => go!(i8, 1),
+        ScalarType::U8 => go!(u8, 1),
+        ScalarType::I16 => go!(i16, 2),
+        ScalarType::U16 => go!(u16, 2),
+        ScalarType::I32 => go!(i32, 4),
+        ScalarType::U32 => go!(u32, 4),
+        ScalarType::F32 => go!(f32, 4),
+        ScalarType::F64 => go!(f64, 8),
+    }
 }
 
 fn parse_ascii_row(

@@ -32,7 +32,11 @@ fn read_ours(path: &Path) -> u64 {
     let mut c = PointChunk::default();
     let mut n = 0u64;
     let mut sum = 0.0;
-    while s.read_chunk(pointclean_io::DEFAULT_CHUNK_POINTS, &mut c).unwrap() > 0 {
+    while s
+        .read_chunk(pointclean_io::DEFAULT_CHUNK_POINTS, &mut c)
+        .unwrap()
+        > 0
+    {
         n += c.len() as u64;
         sum += c.xyz[c.len() - 1][0];
     }
@@ -46,7 +50,9 @@ fn read_las_crate(path: &Path) -> u64 {
     let mut n = 0u64;
     let mut sum = 0.0;
     loop {
-        let got = r.fill_points(pointclean_io::DEFAULT_CHUNK_POINTS as u64, &mut data).unwrap();
+        let got = r
+            .fill_points(pointclean_io::DEFAULT_CHUNK_POINTS as u64, &mut data)
+            .unwrap();
         if got == 0 {
             break;
         }
@@ -62,7 +68,9 @@ fn read_las_crate_points(path: &Path) -> u64 {
     let mut n = 0u64;
     let mut sum = 0.0;
     loop {
-        let data = r.read_points(pointclean_io::DEFAULT_CHUNK_POINTS as u64).unwrap();
+        let data = r
+            .read_points(pointclean_io::DEFAULT_CHUNK_POINTS as u64)
+            .unwrap();
         if data.is_empty() {
             break;
         }
@@ -79,14 +87,21 @@ fn convert(from: &Path, to: &Path) -> u64 {
     let mut s = open(from).unwrap();
     let mut sink = create(to, s.info(), &SinkOptions::default()).unwrap();
     let mut c = PointChunk::default();
-    while s.read_chunk(pointclean_io::DEFAULT_CHUNK_POINTS, &mut c).unwrap() > 0 {
+    while s
+        .read_chunk(pointclean_io::DEFAULT_CHUNK_POINTS, &mut c)
+        .unwrap()
+        > 0
+    {
         sink.write_chunk(&c).unwrap();
     }
     sink.finish().unwrap()
 }
 
 fn main() {
-    let n: usize = std::env::args().skip(1).find_map(|a| a.parse().ok()).unwrap_or(2_000_000);
+    let n: usize = std::env::args()
+        .skip(1)
+        .find_map(|a| a.parse().ok())
+        .unwrap_or(2_000_000);
     let tmp = tempfile::tempdir().unwrap();
     let las_path = tmp.path().join("scan.las");
     let laz_path = tmp.path().join("scan.laz");
@@ -100,7 +115,10 @@ fn main() {
     {
         let (info, all) = pointclean_io::read_all(&las_path).unwrap();
         let mut info = info;
-        info.schema = pointclean_io::Schema { xyz: pointclean_io::ScalarType::F32, dims: vec![] };
+        info.schema = pointclean_io::Schema {
+            xyz: pointclean_io::ScalarType::F32,
+            dims: vec![],
+        };
         info.las_header = None;
         let mut chunk = all;
         chunk.attributes = pointclean_io::Attributes::None;
@@ -126,9 +144,18 @@ fn main() {
     rows.push(("read binary PLY, 16 attributes (memmap)", ply_full));
     rows.push(("read binary PLY, float xyz only (memmap)", ply_xyz));
     let out = tmp.path().join("out");
-    rows.push(("write LAS (from LAS)", time(5, n64, || convert(&las_path, &out.with_extension("las")))));
-    rows.push(("write LAZ (from LAS)", time(3, n64, || convert(&las_path, &out.with_extension("laz")))));
-    rows.push(("write binary PLY (from PLY)", time(5, n64, || convert(&ply_path, &out.with_extension("ply")))));
+    rows.push((
+        "write LAS (from LAS)",
+        time(5, n64, || convert(&las_path, &out.with_extension("las"))),
+    ));
+    rows.push((
+        "write LAZ (from LAS)",
+        time(3, n64, || convert(&las_path, &out.with_extension("laz"))),
+    ));
+    rows.push((
+        "write binary PLY (from PLY)",
+        time(5, n64, || convert(&ply_path, &out.with_extension("ply"))),
+    ));
     println!("{n} points, median seconds and Mpoints/s (reads include decoding xyz to f64):");
     for (name, secs) in &rows {
         println!("  {name:<45} {secs:>8.3} s {:>8.2} Mpts/s", rate(*secs));

@@ -28,7 +28,10 @@ fn assert_one_line_error(o: &Output, needle: &str) {
     assert!(!o.status.success(), "expected failure, got success");
     let err = stderr(o);
     assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err:?}");
-    assert!(err.starts_with("pointclean: ") && err.contains(needle), "{err:?} lacks {needle:?}");
+    assert!(
+        err.starts_with("pointclean: ") && err.contains(needle),
+        "{err:?} lacks {needle:?}"
+    );
 }
 
 #[test]
@@ -36,14 +39,25 @@ fn the_shipped_sample_is_reproduced_by_its_generator() {
     let tmp = tempfile::tempdir().unwrap();
     let fresh = tmp.path().join("sample.laz");
     let status = Command::new(env!("CARGO"))
-        .args(["run", "-q", "-p", "pointclean-io", "--example", "make_sample", "--"])
+        .args([
+            "run",
+            "-q",
+            "-p",
+            "pointclean-io",
+            "--example",
+            "make_sample",
+            "--",
+        ])
         .arg(&fresh)
         .current_dir(repo())
         .status()
         .unwrap();
     assert!(status.success());
     let committed = std::fs::read(repo().join("tests/data/sample_scan.laz")).unwrap();
-    assert!(committed == std::fs::read(&fresh).unwrap(), "tests/data/sample_scan.laz is stale: rerun make_sample");
+    assert!(
+        committed == std::fs::read(&fresh).unwrap(),
+        "tests/data/sample_scan.laz is stale: rerun make_sample"
+    );
 }
 
 #[test]
@@ -52,7 +66,13 @@ fn info_describes_the_sample_in_text_and_json() {
     let o = run(&["info", sample.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = String::from_utf8(o.stdout).unwrap();
-    for needle in ["LAZ 1.2, point format 3", "points:      1000", "scale:       0.01 0.01 0.01", "gps_time (double)", "classes:     2:"] {
+    for needle in [
+        "LAZ 1.2, point format 3",
+        "points:      1000",
+        "scale:       0.01 0.01 0.01",
+        "gps_time (double)",
+        "classes:     2:",
+    ] {
         assert!(text.contains(needle), "{needle:?} not in\n{text}");
     }
     let o = run(&["info", "--json", sample.to_str().unwrap()]);
@@ -92,12 +112,23 @@ fn convert_round_trips_and_reports() {
     let o = run(&["convert", src.to_str().unwrap(), laz.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("converted 3000 points"));
-    assert!(run(&["convert", laz.to_str().unwrap(), back.to_str().unwrap(), "--chunk-points", "100"]).status.success());
+    assert!(run(&[
+        "convert",
+        laz.to_str().unwrap(),
+        back.to_str().unwrap(),
+        "--chunk-points",
+        "100"
+    ])
+    .status
+    .success());
     let records = |p: &Path| {
         let (_, all) = pointclean_read(p);
         all
     };
-    assert!(records(&src) == records(&back), "LAS→LAZ→LAS changed a record");
+    assert!(
+        records(&src) == records(&back),
+        "LAS→LAZ→LAS changed a record"
+    );
     assert!(std::fs::metadata(&laz).unwrap().len() < std::fs::metadata(&src).unwrap().len());
 }
 
@@ -138,10 +169,21 @@ fn bad_input_is_one_line_nonzero_and_leaves_no_output() {
     let o = run(&["convert", bad.to_str().unwrap(), out.to_str().unwrap()]);
     assert_one_line_error(&o, "bad.ply: truncated at byte");
     assert_eq!(std::fs::read(&bad).unwrap(), b, "input modified");
-    let left: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
-    assert_eq!(left, vec![std::ffi::OsString::from("bad.ply")], "output or temporary left behind");
+    let left: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        left,
+        vec![std::ffi::OsString::from("bad.ply")],
+        "output or temporary left behind"
+    );
     // Unknown output extension, and info on a non-point file.
-    let o = run(&["convert", bad.to_str().unwrap(), tmp.path().join("x.doc").to_str().unwrap()]);
+    let o = run(&[
+        "convert",
+        bad.to_str().unwrap(),
+        tmp.path().join("x.doc").to_str().unwrap(),
+    ]);
     assert!(!o.status.success());
     let o = run(&["info", bad.to_str().unwrap()]);
     assert_one_line_error(&o, "bad.ply");
@@ -157,12 +199,20 @@ fn stdin_and_stdout_streams() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    child.stdin.take().unwrap().write_all(b"# x y z intensity\n1 2 3 4\n5 6 7 8\n").unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"# x y z intensity\n1 2 3 4\n5 6 7 8\n")
+        .unwrap();
     let o = child.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let o = run(&["convert", out.to_str().unwrap(), "-", "--format", "xyz"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(String::from_utf8(o.stdout).unwrap(), "# x y z intensity\n1 2 3 4\n5 6 7 8\n");
+    assert_eq!(
+        String::from_utf8(o.stdout).unwrap(),
+        "# x y z intensity\n1 2 3 4\n5 6 7 8\n"
+    );
     let o = run(&["convert", out.to_str().unwrap(), "-", "--format", "las"]);
     assert_one_line_error(&o, "stdout");
 }

@@ -10,7 +10,9 @@ const SAMPLE_POINTS: usize = 1000;
 const SAMPLE_SEED: u64 = 2026;
 
 fn main() {
-    let out = std::env::args().nth(1).unwrap_or_else(|| "tests/data/sample_scan.laz".into());
+    let out = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "tests/data/sample_scan.laz".into());
     synthetic::write_scan(std::path::Path::new(&out), SAMPLE_POINTS, SAMPLE_SEED);
     eprintln!("wrote {SAMPLE_POINTS} points to {out}");
 }

@@ -38,7 +38,8 @@ pub fn scan_points(n: usize, seed: u64) -> Vec<las::Point> {
             let x = rng.uniform() * side;
             let y = rng.uniform() * side;
             let ground = 100.0 + 2.0 * (x * 0.05).sin() + 1.5 * (y * 0.07).cos();
-            let in_building = (x - side * 0.5).abs() < side * 0.1 && (y - side * 0.5).abs() < side * 0.15;
+            let in_building =
+                (x - side * 0.5).abs() < side * 0.1 && (y - side * 0.5).abs() < side * 0.15;
             let z = if in_building { ground + 8.0 } else { ground } + (rng.uniform() - 0.5) * 0.05;
             let class = if in_building { 6 } else { 2 };
             let shade = ((z - 95.0) * 4000.0).clamp(0.0, 65535.0) as u16;
@@ -53,7 +54,11 @@ pub fn scan_points(n: usize, seed: u64) -> Vec<las::Point> {
                 scan_angle: ((rng.next_u64() % 41) as f32) - 20.0,
                 point_source_id: 7,
                 gps_time: Some(300_000.0 + i as f64 * 1e-5),
-                color: Some(las::Color { red: shade, green: shade / 2, blue: 65535 - shade }),
+                color: Some(las::Color {
+                    red: shade,
+                    green: shade / 2,
+                    blue: 65535 - shade,
+                }),
                 ..Default::default()
             }
         })
@@ -65,8 +70,15 @@ pub fn write_scan(path: &Path, n: usize, seed: u64) {
     let mut builder = las::Builder::from((1, 2));
     builder.point_format = las::point::Format::new(3).expect("format 3");
     builder.point_format.is_compressed = path.extension().is_some_and(|e| e == "laz");
-    let t = |offset| las::Transform { scale: 0.01, offset };
-    builder.transforms = las::Vector { x: t(500_000.0), y: t(4_100_000.0), z: t(0.0) };
+    let t = |offset| las::Transform {
+        scale: 0.01,
+        offset,
+    };
+    builder.transforms = las::Vector {
+        x: t(500_000.0),
+        y: t(4_100_000.0),
+        z: t(0.0),
+    };
     builder.generating_software = "pointclean synthetic".into();
     builder.system_identifier = "synthetic scan".into();
     // No creation date, so the same call always writes the same bytes.

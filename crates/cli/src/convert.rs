@@ -25,13 +25,21 @@ pub fn run(input: &Path, output: &Path, options: &Options) -> Result<()> {
     let info = source.info().clone();
     if let Some(ply) = &info.ply {
         for e in ply.dropped_elements() {
-            eprintln!("pointclean: {}: dropping element '{}' ({} rows): only vertices are converted", input.display(), e.name, e.count);
+            eprintln!(
+                "pointclean: {}: dropping element '{}' ({} rows): only vertices are converted",
+                input.display(),
+                e.name,
+                e.count
+            );
         }
     }
     let sink_options = SinkOptions {
         format: options.format,
         ply_encoding: options.ply_encoding,
-        las: pointclean_io::las::LasWriteOptions { scale: options.scale, offset: None },
+        las: pointclean_io::las::LasWriteOptions {
+            scale: options.scale,
+            offset: None,
+        },
     };
     let mut sink = pointclean_io::create(output, &info, &sink_options)?;
     let progress = Progress::new("converting", info.point_count);

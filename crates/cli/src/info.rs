@@ -114,10 +114,20 @@ fn describe(path: &Path) -> Result<Report> {
         }
     }
     progress.finish();
-    Ok(report(&info, count, (count > 0).then_some([lo, hi]), (class_dim.is_some()).then_some(classes)))
+    Ok(report(
+        &info,
+        count,
+        (count > 0).then_some([lo, hi]),
+        (class_dim.is_some()).then_some(classes),
+    ))
 }
 
-fn report(info: &SourceInfo, count: u64, bbox: Option<[[f64; 3]; 2]>, classification: Option<BTreeMap<u8, u64>>) -> Report {
+fn report(
+    info: &SourceInfo,
+    count: u64,
+    bbox: Option<[[f64; 3]; 2]>,
+    classification: Option<BTreeMap<u8, u64>>,
+) -> Report {
     let mut r = Report {
         file: info.path.clone(),
         format: info.format.to_string(),
@@ -131,7 +141,15 @@ fn report(info: &SourceInfo, count: u64, bbox: Option<[[f64; 3]; 2]>, classifica
         offset: None,
         crs: None,
         coordinates: info.schema.xyz.to_string(),
-        attributes: info.schema.dims.iter().map(|d| Attribute { name: d.name.clone(), ty: d.ty.to_string() }).collect(),
+        attributes: info
+            .schema
+            .dims
+            .iter()
+            .map(|d| Attribute {
+                name: d.name.clone(),
+                ty: d.ty.to_string(),
+            })
+            .collect(),
         vlrs: Vec::new(),
         other_elements: Vec::new(),
         classification,
@@ -146,10 +164,16 @@ fn report(info: &SourceInfo, count: u64, bbox: Option<[[f64; 3]; 2]>, classifica
         r.coordinates = "int32 (scaled)".into();
         let mut crs = Crs::default();
         if let Some(wkt) = h.get_wkt_crs_bytes() {
-            crs.wkt = Some(String::from_utf8_lossy(wkt).trim_end_matches('\0').to_string());
+            crs.wkt = Some(
+                String::from_utf8_lossy(wkt)
+                    .trim_end_matches('\0')
+                    .to_string(),
+            );
         }
         if let Ok(Some(geo)) = h.get_geotiff_crs() {
-            crs.epsg_horizontal = geo.get_projected_crs_geo_key_value().or_else(|| geo.get_geodetic_crs_geo_key_value());
+            crs.epsg_horizontal = geo
+                .get_projected_crs_geo_key_value()
+                .or_else(|| geo.get_geodetic_crs_geo_key_value());
             crs.epsg_vertical = geo.get_vertical_crs_geo_key_value();
         }
         if crs.wkt.is_some() || crs.epsg_horizontal.is_some() || crs.epsg_vertical.is_some() {
@@ -162,11 +186,19 @@ fn report(info: &SourceInfo, count: u64, bbox: Option<[[f64; 3]; 2]>, classifica
             bytes: v.data.len(),
             extended,
         };
-        r.vlrs = h.vlrs().iter().map(|v| vlr(v, false)).chain(h.evlrs().iter().map(|v| vlr(v, true))).collect();
+        r.vlrs = h
+            .vlrs()
+            .iter()
+            .map(|v| vlr(v, false))
+            .chain(h.evlrs().iter().map(|v| vlr(v, true)))
+            .collect();
     }
     if let Some(p) = &info.ply {
         r.encoding = Some(format!("{:?}", p.encoding));
-        r.other_elements = p.dropped_elements().map(|e| (e.name.clone(), e.count)).collect();
+        r.other_elements = p
+            .dropped_elements()
+            .map(|e| (e.name.clone(), e.count))
+            .collect();
     }
     r
 }
@@ -192,14 +224,21 @@ fn print_text(r: &Report) {
         // LAS coordinates are shown to their scale's precision; floats as stored.
         let show = |v: &[f64; 3]| match r.scale {
             Some(s) => (0..3)
-                .map(|k| format!("{:.*}", (-s[k].log10()).ceil().clamp(0.0, 12.0) as usize, v[k]))
+                .map(|k| {
+                    format!(
+                        "{:.*}",
+                        (-s[k].log10()).ceil().clamp(0.0, 12.0) as usize,
+                        v[k]
+                    )
+                })
                 .collect::<Vec<_>>()
                 .join(" "),
             None => format!("{} {} {}", v[0], v[1], v[2]),
         };
         println!("  bbox min:    {}", show(&lo));
         println!("  bbox max:    {}", show(&hi));
-        let d = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
+        let d =
+            ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
         println!("  diagonal:    {d}");
     }
     if let (Some(s), Some(o)) = (r.scale, r.offset) {
@@ -209,18 +248,37 @@ fn print_text(r: &Report) {
     match &r.crs {
         Some(c) => {
             if let Some(e) = c.epsg_horizontal {
-                println!("  crs:         EPSG:{e}{}", c.epsg_vertical.map(|v| format!(" + EPSG:{v}")).unwrap_or_default());
+                println!(
+                    "  crs:         EPSG:{e}{}",
+                    c.epsg_vertical
+                        .map(|v| format!(" + EPSG:{v}"))
+                        .unwrap_or_default()
+                );
             }
             if let Some(w) = &c.wkt {
                 let short: String = w.chars().take(100).collect();
-                println!("  crs wkt:     {short}{}", if w.len() > 100 { "..." } else { "" });
+                println!(
+                    "  crs wkt:     {short}{}",
+                    if w.len() > 100 { "..." } else { "" }
+                );
             }
         }
         None => println!("  crs:         none"),
     }
     println!("  coordinates: {}", r.coordinates);
-    let attrs: Vec<String> = r.attributes.iter().map(|a| format!("{} ({})", a.name, a.ty)).collect();
-    println!("  attributes:  {}", if attrs.is_empty() { "none".to_string() } else { attrs.join(", ") });
+    let attrs: Vec<String> = r
+        .attributes
+        .iter()
+        .map(|a| format!("{} ({})", a.name, a.ty))
+        .collect();
+    println!(
+        "  attributes:  {}",
+        if attrs.is_empty() {
+            "none".to_string()
+        } else {
+            attrs.join(", ")
+        }
+    );
     for v in &r.vlrs {
         println!(
             "  {}:        {} {} \"{}\" ({} bytes)",

@@ -70,7 +70,14 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info { files, json } => info::run(&files, json),
-        Command::Convert { input, output, format, ply_encoding, scale, chunk_points } => {
+        Command::Convert {
+            input,
+            output,
+            format,
+            ply_encoding,
+            scale,
+            chunk_points,
+        } => {
             let options = convert::Options {
                 format: format.map(|f| match f {
                     FormatArg::Las => pointclean_io::Format::Las,

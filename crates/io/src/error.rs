@@ -116,19 +116,33 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
     pub(crate) fn io(path: &Path, source: std::io::Error) -> Error {
-        Error::Io { path: path.to_path_buf(), source }
+        Error::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     }
 
     pub(crate) fn malformed(path: &Path, location: Location, message: impl Into<String>) -> Error {
-        Error::Malformed { path: path.to_path_buf(), location, message: message.into() }
+        Error::Malformed {
+            path: path.to_path_buf(),
+            location,
+            message: message.into(),
+        }
     }
 
     pub(crate) fn truncated(path: &Path, location: Location, message: impl Into<String>) -> Error {
-        Error::Truncated { path: path.to_path_buf(), location, message: message.into() }
+        Error::Truncated {
+            path: path.to_path_buf(),
+            location,
+            message: message.into(),
+        }
     }
 
     pub(crate) fn unsupported(path: &Path, what: impl Into<String>) -> Error {
-        Error::Unsupported { path: path.to_path_buf(), what: what.into() }
+        Error::Unsupported {
+            path: path.to_path_buf(),
+            what: what.into(),
+        }
     }
 
     /// The file the error is about.

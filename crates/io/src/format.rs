@@ -67,7 +67,11 @@ impl Format {
                 f => Ok(f),
             };
         }
-        if !head.is_empty() && head.iter().all(|&b| b.is_ascii_graphic() || b.is_ascii_whitespace()) {
+        if !head.is_empty()
+            && head
+                .iter()
+                .all(|&b| b.is_ascii_graphic() || b.is_ascii_whitespace())
+        {
             return Ok(Format::Xyz);
         }
         Err(Error::UnknownFormat {

@@ -17,8 +17,8 @@ use crate::error::{Error, Location, Result};
 use crate::format::Format;
 use crate::output::Output;
 use crate::schema::{Dimension, ScalarType, Schema};
-use crate::source::{PointSource, SourceInfo};
 use crate::sink::PointSink;
+use crate::source::{PointSource, SourceInfo};
 
 /// Reads a LAS or LAZ file in chunks of raw records.
 pub struct LasSource {
@@ -38,7 +38,8 @@ impl LasSource {
     pub fn open(path: &Path) -> Result<LasSource> {
         let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
         let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
-        let raw = las::raw::Header::read_from(&mut file).map_err(|e| las_err(path, Location::Byte(0), e))?;
+        let raw = las::raw::Header::read_from(&mut file)
+            .map_err(|e| las_err(path, Location::Byte(0), e))?;
         let compressed = raw.point_data_record_format & 0xC0 != 0;
         if !compressed && raw.offset_to_end_of_points() > file_len {
             let record_len = u64::from(raw.point_data_record_length).max(1);
@@ -48,7 +49,8 @@ impl LasSource {
                 Location::Byte(file_len),
                 format!(
                     "header declares {} points of {} bytes from byte {}, the file holds {}",
-                    (raw.offset_to_end_of_points() - u64::from(raw.offset_to_point_data)) / record_len,
+                    (raw.offset_to_end_of_points() - u64::from(raw.offset_to_point_data))
+                        / record_len,
                     raw.point_data_record_length,
                     raw.offset_to_point_data,
                     held
@@ -60,9 +62,16 @@ impl LasSource {
             .map_err(|e| las_err(path, Location::Byte(0), e))?;
         let header = reader.header().clone();
         let extra = extra_dims(&header);
-        let schema = Schema { xyz: ScalarType::I32, dims: las_dimensions(header.point_format(), &extra) };
+        let schema = Schema {
+            xyz: ScalarType::I32,
+            dims: las_dimensions(header.point_format(), &extra),
+        };
         let total = header.number_of_points();
-        let format = if header.point_format().is_compressed { Format::Laz } else { Format::Las };
+        let format = if header.point_format().is_compressed {
+            Format::Laz
+        } else {
+            Format::Las
+        };
         let info = SourceInfo {
             path: path.to_path_buf(),
             format,
@@ -72,7 +81,13 @@ impl LasSource {
             ply: None,
         };
         let scratch = PointDataBuilder::new().for_header(reader.header()).build();
-        Ok(LasSource { reader, info, next: 0, total, scratch })
+        Ok(LasSource {
+            reader,
+            info,
+            next: 0,
+            total,
+            scratch,
+        })
     }
 }
 
@@ -85,7 +100,9 @@ impl PointSource for LasSource {
         let want = (max_points as u64).min(self.total - self.next);
         let mut data = match std::mem::take(&mut chunk.attributes) {
             Attributes::Las(pd) => pd,
-            _ => PointDataBuilder::new().for_header(self.reader.header()).build(),
+            _ => PointDataBuilder::new()
+                .for_header(self.reader.header())
+                .build(),
         };
         chunk.index.clear();
         chunk.xyz.clear();
@@ -95,7 +112,11 @@ impl PointSource for LasSource {
             return Ok(0);
         }
         let truncated = |at: u64| {
-            Error::truncated(&self.info.path, Location::Point(at), format!("the header declares {} points", self.total))
+            Error::truncated(
+                &self.info.path,
+                Location::Point(at),
+                format!("the header declares {} points", self.total),
+            )
         };
         // Read in cache-sized pieces and decode each while it is hot, instead of a second pass over the chunk.
         let record_len = data.record_len();
@@ -104,15 +125,21 @@ impl PointSource for LasSource {
         let mut got = 0u64;
         while got < want {
             let n = piece.min(want - got);
-            let read = self.reader.fill_points(n, &mut self.scratch).map_err(|e| match e {
-                las::Error::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => truncated(self.next + got),
-                e => las_err(&self.info.path, Location::Point(self.next + got), e),
-            })?;
+            let read = self
+                .reader
+                .fill_points(n, &mut self.scratch)
+                .map_err(|e| match e {
+                    las::Error::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
+                        truncated(self.next + got)
+                    }
+                    e => las_err(&self.info.path, Location::Point(self.next + got), e),
+                })?;
             if read < n {
                 return Err(truncated(self.next + got + read));
             }
             let at = got as usize * record_len;
-            bytes[at..at + self.scratch.raw_bytes().len()].copy_from_slice(self.scratch.raw_bytes());
+            bytes[at..at + self.scratch.raw_bytes().len()]
+                .copy_from_slice(self.scratch.raw_bytes());
             decode_xyz(&self.scratch, &mut chunk.xyz);
             got += read;
         }
@@ -124,7 +151,11 @@ impl PointSource for LasSource {
 }
 
 fn las_err(path: &Path, location: Location, source: las::Error) -> Error {
-    Error::Las { path: path.to_path_buf(), location, source }
+    Error::Las {
+        path: path.to_path_buf(),
+        location,
+        source,
+    }
 }
 
 /// Decodes the scaled integer coordinates of every record (appending to `out`).
@@ -136,8 +167,15 @@ fn decode_xyz(data: &PointData, out: &mut Vec<[f64; 3]>) {
     let start = out.len();
     out.resize(start + data.len(), [0.0; 3]);
     let int = |b: &[u8]| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64;
-    for (p, rec) in out[start..].iter_mut().zip(data.raw_bytes().chunks_exact(rl)) {
-        *p = [int(&rec[0..4]) * sx + ox, int(&rec[4..8]) * sy + oy, int(&rec[8..12]) * sz + oz];
+    for (p, rec) in out[start..]
+        .iter_mut()
+        .zip(data.raw_bytes().chunks_exact(rl))
+    {
+        *p = [
+            int(&rec[0..4]) * sx + ox,
+            int(&rec[4..8]) * sy + oy,
+            int(&rec[8..12]) * sz + oz,
+        ];
     }
 }
 
@@ -180,13 +218,17 @@ pub(crate) fn extra_dims(header: &Header) -> Vec<ExtraDim> {
     let count = header.point_format().extra_bytes as usize;
     let mut dims = Vec::new();
     let mut offset = 0usize;
-    let vlr = header.all_vlrs().find(|v| v.user_id == "LASF_Spec" && v.record_id == EXTRA_BYTES_RECORD);
+    let vlr = header
+        .all_vlrs()
+        .find(|v| v.user_id == "LASF_Spec" && v.record_id == EXTRA_BYTES_RECORD);
     if let Some(vlr) = vlr {
         for d in vlr.data.chunks_exact(DESCRIPTOR_LEN) {
             let data_type = d[2];
             let name_bytes = &d[4..36];
             let end = name_bytes.iter().position(|&b| b == 0).unwrap_or(32);
-            let name = String::from_utf8_lossy(&name_bytes[..end]).trim().to_string();
+            let name = String::from_utf8_lossy(&name_bytes[..end])
+                .trim()
+                .to_string();
             let kinds: Vec<ExtraKind> = match data_type {
                 0 => vec![ExtraKind::Scalar(ScalarType::U8); d[3] as usize],
                 1..=10 => vec![scalar_kind(data_type)],
@@ -288,12 +330,20 @@ pub(crate) fn las_dimensions(format: &PointFormat, extra: &[ExtraDim]) -> Vec<Di
         d.push(Dimension::new("return_point_waveform_location", F32));
         d.extend(["x_t", "y_t", "z_t"].map(|c| Dimension::new(c, F32)));
     }
-    d.extend(extra.iter().map(|e| Dimension::new(e.name.clone(), e.kind.ty())));
+    d.extend(
+        extra
+            .iter()
+            .map(|e| Dimension::new(e.name.clone(), e.kind.ty())),
+    );
     d
 }
 
 /// Decodes LAS records into one column per dimension of [`las_dimensions`] (for writing to another format).
-pub(crate) fn records_to_columns(path: &Path, data: &PointData, extra: &[ExtraDim]) -> Result<Vec<Vec<f64>>> {
+pub(crate) fn records_to_columns(
+    path: &Path,
+    data: &PointData,
+    extra: &[ExtraDim],
+) -> Result<Vec<Vec<f64>>> {
     let format = *data.format();
     let ndims = las_dimensions(&format, extra).len();
     let mut cols = vec![Vec::with_capacity(data.len()); ndims];
@@ -396,7 +446,10 @@ impl ColumnMap {
             "z_t",
         ]
         .map(f);
-        let waveform = waveform.iter().all(Option::is_some).then(|| waveform.map(|i| i.unwrap_or(0)));
+        let waveform = waveform
+            .iter()
+            .all(Option::is_some)
+            .then(|| waveform.map(|i| i.unwrap_or(0)));
         let mut m = ColumnMap {
             intensity: f("intensity"),
             return_number: f("return_number"),
@@ -452,9 +505,16 @@ impl ColumnMap {
     }
 
     fn choose_format(&self) -> PointFormat {
-        let extended = self.overlap.is_some() || self.scanner_channel.is_some() || self.nir.is_some();
+        let extended =
+            self.overlap.is_some() || self.scanner_channel.is_some() || self.nir.is_some();
         let gps = self.gps_time.is_some() || extended || self.waveform.is_some();
-        let n = match (extended, self.nir.is_some(), self.rgb.is_some(), gps, self.waveform.is_some()) {
+        let n = match (
+            extended,
+            self.nir.is_some(),
+            self.rgb.is_some(),
+            gps,
+            self.waveform.is_some(),
+        ) {
             (true, true, _, _, true) => 10,
             (true, _, true, _, true) => 10,
             (true, _, _, _, true) => 9,
@@ -498,9 +558,8 @@ impl ColumnMap {
         let get = |c: Option<usize>| c.map_or(0.0, |c| cols[c][i]);
         let flag = |c: Option<usize>| get(c) != 0.0;
         let class = get(self.classification);
-        let classification = Classification::new(class as u8).map_err(|e| {
-            las_err(path, Location::Point(i as u64), e)
-        })?;
+        let classification = Classification::new(class as u8)
+            .map_err(|e| las_err(path, Location::Point(i as u64), e))?;
         let mut extra_bytes = Vec::new();
         for &(c, ty) in &self.extra {
             ty.encode(cols[c][i], false, &mut extra_bytes);
@@ -568,15 +627,31 @@ pub struct LasSink {
 
 enum SinkState {
     /// Waiting for the first chunk to choose scale and offset.
-    Pending { output: Output, options: LasWriteOptions, schema: Schema },
-    Open { writer: Box<las::Writer<BufWriter<File>>>, output: Output, map: Option<ColumnMap> },
+    Pending {
+        output: Output,
+        options: LasWriteOptions,
+        schema: Schema,
+    },
+    Open {
+        writer: Box<las::Writer<BufWriter<File>>>,
+        output: Output,
+        map: Option<Box<ColumnMap>>,
+    },
     Done,
 }
 
 impl LasSink {
-    pub(crate) fn create(path: &Path, source: &SourceInfo, compress: bool, options: LasWriteOptions) -> Result<LasSink> {
+    pub(crate) fn create(
+        path: &Path,
+        source: &SourceInfo,
+        compress: bool,
+        options: LasWriteOptions,
+    ) -> Result<LasSink> {
         if path == Path::new("-") {
-            return Err(Error::unsupported(path, "LAS/LAZ cannot be written to stdout (the header is completed last)"));
+            return Err(Error::unsupported(
+                path,
+                "LAS/LAZ cannot be written to stdout (the header is completed last)",
+            ));
         }
         let output = Output::create(path)?;
         let state = match &source.las_header {
@@ -586,44 +661,93 @@ impl LasSink {
                 builder.point_format.is_compressed = compress;
                 // The las crate adds its own laszip VLR when compressing; drop the source's.
                 builder.vlrs.retain(|v| !las::laz::is_laszip_vlr(v));
-                header = builder.into_header().map_err(|e| las_err(path, Location::Byte(0), e))?;
+                header = builder
+                    .into_header()
+                    .map_err(|e| las_err(path, Location::Byte(0), e))?;
                 let writer = open_writer(&output, path, header)?;
-                SinkState::Open { writer, output, map: None }
+                SinkState::Open {
+                    writer,
+                    output,
+                    map: None,
+                }
             }
-            None => SinkState::Pending { output, options, schema: source.schema.clone() },
+            None => SinkState::Pending {
+                output,
+                options,
+                schema: source.schema.clone(),
+            },
         };
-        Ok(LasSink { state, path: path.to_path_buf(), compress, written: 0 })
+        Ok(LasSink {
+            state,
+            path: path.to_path_buf(),
+            compress,
+            written: 0,
+        })
     }
 
     fn open_for_columns(&mut self, chunk: &PointChunk) -> Result<()> {
-        let SinkState::Pending { output, options, schema } = std::mem::replace(&mut self.state, SinkState::Done) else {
+        let SinkState::Pending {
+            output,
+            options,
+            schema,
+        } = std::mem::replace(&mut self.state, SinkState::Done)
+        else {
             return Ok(());
         };
         let map = ColumnMap::new(&schema);
         let mut format = map.format;
         format.is_compressed = self.compress;
         let (lo, hi) = bounds(&chunk.xyz);
-        let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f64, f64::max).max(1e-3);
-        let scale = options.scale.unwrap_or_else(|| 10f64.powi(extent.log10().ceil() as i32 - 8));
+        let extent = (0..3)
+            .map(|k| hi[k] - lo[k])
+            .fold(0.0f64, f64::max)
+            .max(1e-3);
+        let scale = options
+            .scale
+            .unwrap_or_else(|| 10f64.powi(extent.log10().ceil() as i32 - 8));
         let offset = options.offset.unwrap_or_else(|| {
             let step = scale * 1e3;
             [0, 1, 2].map(|k| ((lo[k] + hi[k]) * 0.5 / step).round() * step)
         });
-        let t = |k: usize| Transform { scale, offset: offset[k] };
-        let mut builder = las::Builder::from((1, if format.is_extended || format.extra_bytes > 0 { 4 } else { 2 }));
+        let t = |k: usize| Transform {
+            scale,
+            offset: offset[k],
+        };
+        let mut builder = las::Builder::from((
+            1,
+            if format.is_extended || format.extra_bytes > 0 {
+                4
+            } else {
+                2
+            },
+        ));
         builder.point_format = format;
-        builder.transforms = Vector { x: t(0), y: t(1), z: t(2) };
+        builder.transforms = Vector {
+            x: t(0),
+            y: t(1),
+            z: t(2),
+        };
         builder.generating_software = "pointclean".into();
         builder.system_identifier = "pointclean convert".into();
         builder.vlrs.extend(map.extra_bytes_vlr(&schema));
-        let header = builder.into_header().map_err(|e| las_err(&self.path, Location::Byte(0), e))?;
+        let header = builder
+            .into_header()
+            .map_err(|e| las_err(&self.path, Location::Byte(0), e))?;
         let writer = open_writer(&output, &self.path, header)?;
-        self.state = SinkState::Open { writer, output, map: Some(map) };
+        self.state = SinkState::Open {
+            writer,
+            output,
+            map: Some(Box::new(map)),
+        };
         Ok(())
     }
 }
 
-fn open_writer(output: &Output, path: &Path, header: Header) -> Result<Box<las::Writer<BufWriter<File>>>> {
+fn open_writer(
+    output: &Output,
+    path: &Path,
+    header: Header,
+) -> Result<Box<las::Writer<BufWriter<File>>>> {
     let file = output.file()?;
     las::Writer::new(BufWriter::with_capacity(1 << 20, file), header)
         .map(Box::new)
@@ -670,7 +794,12 @@ impl PointSink for LasSink {
                     .map_err(werr)?;
                 writer.write_points(&data).map_err(werr)?;
             }
-            _ => return Err(Error::unsupported(path, "chunk does not match the schema this LAS writer was opened for")),
+            _ => {
+                return Err(Error::unsupported(
+                    path,
+                    "chunk does not match the schema this LAS writer was opened for",
+                ))
+            }
         }
         self.written += chunk.len() as u64;
         Ok(())
@@ -685,10 +814,18 @@ impl PointSink for LasSink {
             self.open_for_columns(&dummy)?;
         }
         match std::mem::replace(&mut self.state, SinkState::Done) {
-            SinkState::Open { mut writer, output, .. } => {
-                writer.close().map_err(|e| las_err(&self.path, Location::Point(self.written), e))?;
-                let inner = writer.into_inner().map_err(|e| las_err(&self.path, Location::Point(self.written), e))?;
-                inner.into_inner().map_err(|e| Error::io(&self.path, e.into_error()))?;
+            SinkState::Open {
+                mut writer, output, ..
+            } => {
+                writer
+                    .close()
+                    .map_err(|e| las_err(&self.path, Location::Point(self.written), e))?;
+                let inner = writer
+                    .into_inner()
+                    .map_err(|e| las_err(&self.path, Location::Point(self.written), e))?;
+                inner
+                    .into_inner()
+                    .map_err(|e| Error::io(&self.path, e.into_error()))?;
                 output.commit()?;
                 Ok(self.written)
             }

@@ -66,7 +66,16 @@ impl Mesh {
 
     /// Total surface area.
     pub fn area(&self) -> f64 {
-        self.triangles.iter().map(|t| triangle_area(self.vertices[t[0] as usize], self.vertices[t[1] as usize], self.vertices[t[2] as usize])).sum()
+        self.triangles
+            .iter()
+            .map(|t| {
+                triangle_area(
+                    self.vertices[t[0] as usize],
+                    self.vertices[t[1] as usize],
+                    self.vertices[t[2] as usize],
+                )
+            })
+            .sum()
     }
 }
 
@@ -74,35 +83,63 @@ impl Mesh {
 pub fn triangle_area(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> f64 {
     let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
     let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-    let n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+    let n = [
+        u[1] * v[2] - u[2] * v[1],
+        u[2] * v[0] - u[0] * v[2],
+        u[0] * v[1] - u[1] * v[0],
+    ];
     0.5 * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
 }
 
 fn text<'a>(path: &Path, bytes: &'a [u8]) -> Result<&'a str> {
     std::str::from_utf8(bytes).map_err(|e| {
-        Error::malformed(path, Location::Byte(e.valid_up_to() as u64), "not UTF-8 text")
+        Error::malformed(
+            path,
+            Location::Byte(e.valid_up_to() as u64),
+            "not UTF-8 text",
+        )
     })
 }
 
 fn number(path: &Path, line: u64, w: &str) -> Result<f64> {
-    w.parse::<f64>().map_err(|_| Error::malformed(path, Location::Line(line), format!("'{w}' is not a number")))
+    w.parse::<f64>()
+        .map_err(|_| Error::malformed(path, Location::Line(line), format!("'{w}' is not a number")))
 }
 
 fn finite(path: &Path, location: Location, index: usize, v: [f64; 3]) -> Result<[f64; 3]> {
     match v.iter().find(|x| !x.is_finite()) {
-        Some(&value) => Err(Error::NonFinite { path: path.to_path_buf(), location, index: index as u64, value }),
+        Some(&value) => Err(Error::NonFinite {
+            path: path.to_path_buf(),
+            location,
+            index: index as u64,
+            value,
+        }),
         None => Ok(v),
     }
 }
 
 /// Splits a polygon into a triangle fan, checking every index.
-fn push_polygon(path: &Path, location: Location, poly: &[i64], nv: usize, out: &mut Vec<[u32; 3]>) -> Result<()> {
+fn push_polygon(
+    path: &Path,
+    location: Location,
+    poly: &[i64],
+    nv: usize,
+    out: &mut Vec<[u32; 3]>,
+) -> Result<()> {
     if poly.len() < 3 {
-        return Err(Error::malformed(path, location, format!("a face with {} vertices", poly.len())));
+        return Err(Error::malformed(
+            path,
+            location,
+            format!("a face with {} vertices", poly.len()),
+        ));
     }
     let check = |i: i64| -> Result<u32> {
         if i < 0 || i as usize >= nv {
-            Err(Error::malformed(path, location, format!("vertex index {i} out of range (0..{nv})")))
+            Err(Error::malformed(
+                path,
+                location,
+                format!("vertex index {i} out of range (0..{nv})"),
+            ))
         } else {
             Ok(i as u32)
         }
@@ -123,20 +160,39 @@ fn parse_obj(path: &Path, bytes: &[u8]) -> Result<Mesh> {
             Some("v") => {
                 let mut v = [0f64; 3];
                 for c in &mut v {
-                    let w = words.next().ok_or_else(|| Error::malformed(path, Location::Line(line), "vertex with fewer than 3 coordinates"))?;
+                    let w = words.next().ok_or_else(|| {
+                        Error::malformed(
+                            path,
+                            Location::Line(line),
+                            "vertex with fewer than 3 coordinates",
+                        )
+                    })?;
                     *c = number(path, line, w)?;
                 }
-                mesh.vertices.push(finite(path, Location::Line(line), mesh.vertices.len(), v)?);
+                mesh.vertices
+                    .push(finite(path, Location::Line(line), mesh.vertices.len(), v)?);
             }
             Some("f") => {
                 let mut poly = Vec::new();
                 for w in words {
                     let first = w.split('/').next().unwrap_or("");
-                    let idx: i64 = first.parse().map_err(|_| Error::malformed(path, Location::Line(line), format!("bad face index '{w}'")))?;
+                    let idx: i64 = first.parse().map_err(|_| {
+                        Error::malformed(
+                            path,
+                            Location::Line(line),
+                            format!("bad face index '{w}'"),
+                        )
+                    })?;
                     // OBJ indices are 1-based; negative ones count back from the latest vertex.
                     let nv = mesh.vertices.len() as i64;
                     poly.push(match idx {
-                        0 => return Err(Error::malformed(path, Location::Line(line), "face index 0")),
+                        0 => {
+                            return Err(Error::malformed(
+                                path,
+                                Location::Line(line),
+                                "face index 0",
+                            ))
+                        }
                         i if i > 0 => i - 1,
                         i => nv + i,
                     });
@@ -156,31 +212,59 @@ fn parse_obj(path: &Path, bytes: &[u8]) -> Result<Mesh> {
 /// Whitespace tokens with their line numbers, `#` comments removed.
 fn tokens(src: &str) -> impl Iterator<Item = (u64, &str)> {
     src.lines().enumerate().flat_map(|(i, l)| {
-        l.split('#').next().unwrap_or("").split_ascii_whitespace().map(move |w| (i as u64 + 1, w))
+        l.split('#')
+            .next()
+            .unwrap_or("")
+            .split_ascii_whitespace()
+            .map(move |w| (i as u64 + 1, w))
     })
 }
 
 fn parse_off(path: &Path, bytes: &[u8]) -> Result<Mesh> {
     let src = text(path, bytes)?;
     let mut t = tokens(src);
-    let eof = |what: &str| Error::truncated(path, Location::Line(src.lines().count() as u64), format!("expected {what}"));
+    let eof = |what: &str| {
+        Error::truncated(
+            path,
+            Location::Line(src.lines().count() as u64),
+            format!("expected {what}"),
+        )
+    };
     let (l, magic) = t.next().ok_or_else(|| eof("'OFF'"))?;
     let colour_vertices = match magic {
         "OFF" => false,
         "COFF" | "NOFF" | "CNOFF" | "STOFF" => {
-            return Err(Error::unsupported(path, format!("{magic} variant (only plain OFF)")));
+            return Err(Error::unsupported(
+                path,
+                format!("{magic} variant (only plain OFF)"),
+            ));
         }
-        _ => return Err(Error::malformed(path, Location::Line(l), "does not start with 'OFF'")),
+        _ => {
+            return Err(Error::malformed(
+                path,
+                Location::Line(l),
+                "does not start with 'OFF'",
+            ))
+        }
     };
     let _ = colour_vertices;
     let mut count = |what: &str| -> Result<(u64, usize)> {
         let (l, w) = t.next().ok_or_else(|| eof(what))?;
-        w.parse::<usize>().map(|n| (l, n)).map_err(|_| Error::malformed(path, Location::Line(l), format!("{what} '{w}' is not a count")))
+        w.parse::<usize>().map(|n| (l, n)).map_err(|_| {
+            Error::malformed(
+                path,
+                Location::Line(l),
+                format!("{what} '{w}' is not a count"),
+            )
+        })
     };
     let (_, nv) = count("vertex count")?;
     let (_, nf) = count("face count")?;
     let _ = count("edge count")?;
-    let mut mesh = Mesh { vertices: Vec::with_capacity(nv.min(src.len() / 6)), triangles: Vec::new() };
+    let mut mesh = Mesh {
+        vertices: Vec::with_capacity(nv.min(src.len() / 6)),
+        triangles: Vec::new(),
+    };
     let mut t = tokens(src).skip(4).peekable();
     for i in 0..nv {
         let mut v = [0f64; 3];
@@ -190,16 +274,21 @@ fn parse_off(path: &Path, bytes: &[u8]) -> Result<Mesh> {
             line = l;
             *c = number(path, l, w)?;
         }
-        mesh.vertices.push(finite(path, Location::Line(line), i, v)?);
+        mesh.vertices
+            .push(finite(path, Location::Line(line), i, v)?);
     }
     let mut poly = Vec::new();
     for _ in 0..nf {
         let (l, w) = t.next().ok_or_else(|| eof("a face"))?;
-        let n: usize = w.parse().map_err(|_| Error::malformed(path, Location::Line(l), format!("face size '{w}'")))?;
+        let n: usize = w
+            .parse()
+            .map_err(|_| Error::malformed(path, Location::Line(l), format!("face size '{w}'")))?;
         poly.clear();
         for _ in 0..n {
             let (l2, w) = t.next().ok_or_else(|| eof("a face index"))?;
-            poly.push(w.parse::<i64>().map_err(|_| Error::malformed(path, Location::Line(l2), format!("face index '{w}'")))?);
+            poly.push(w.parse::<i64>().map_err(|_| {
+                Error::malformed(path, Location::Line(l2), format!("face index '{w}'"))
+            })?);
         }
         push_polygon(path, Location::Line(l), &poly, nv, &mut mesh.triangles)?;
         // Per-face colours may follow on the same line; skip the rest of it.
@@ -222,7 +311,10 @@ fn parse_stl(path: &Path, bytes: &[u8]) -> Result<Mesh> {
             let mut tri = [0u32; 3];
             for (k, id) in tri.iter_mut().enumerate() {
                 let o = 12 + 12 * k;
-                let v = [0, 1, 2].map(|c| f32::from_le_bytes(rec[o + 4 * c..o + 4 * c + 4].try_into().expect("4 bytes")) as f64);
+                let v = [0, 1, 2].map(|c| {
+                    f32::from_le_bytes(rec[o + 4 * c..o + 4 * c + 4].try_into().expect("4 bytes"))
+                        as f64
+                });
                 let v = finite(path, Location::Byte((84 + 50 * t + o) as u64), t, v)?;
                 *id = dedup.id(v);
             }
@@ -232,7 +324,11 @@ fn parse_stl(path: &Path, bytes: &[u8]) -> Result<Mesh> {
     }
     let src = text(path, bytes)?;
     if !src.trim_start().starts_with("solid") {
-        let reason = if bytes.len() >= 84 { "neither ascii ('solid') nor binary (size ≠ 84 + 50 × triangle count)" } else { "too short for STL" };
+        let reason = if bytes.len() >= 84 {
+            "neither ascii ('solid') nor binary (size ≠ 84 + 50 × triangle count)"
+        } else {
+            "too short for STL"
+        };
         return Err(Error::malformed(path, Location::Byte(0), reason));
     }
     let mut corner = Vec::with_capacity(3);
@@ -245,18 +341,32 @@ fn parse_stl(path: &Path, bytes: &[u8]) -> Result<Mesh> {
             Some("vertex") => {
                 let mut v = [0f64; 3];
                 for c in &mut v {
-                    let w = words.next().ok_or_else(|| Error::malformed(path, Location::Line(line), "vertex with fewer than 3 coordinates"))?;
+                    let w = words.next().ok_or_else(|| {
+                        Error::malformed(
+                            path,
+                            Location::Line(line),
+                            "vertex with fewer than 3 coordinates",
+                        )
+                    })?;
                     *c = number(path, line, w)?;
                 }
                 let v = finite(path, Location::Line(line), dedup.mesh.vertices.len(), v)?;
                 corner.push(dedup.id(v));
                 if corner.len() > 3 {
-                    return Err(Error::malformed(path, Location::Line(line), "a facet with more than 3 vertices"));
+                    return Err(Error::malformed(
+                        path,
+                        Location::Line(line),
+                        "a facet with more than 3 vertices",
+                    ));
                 }
             }
             Some("endfacet") => {
                 if corner.len() != 3 {
-                    return Err(Error::malformed(path, Location::Line(line), format!("a facet with {} vertices", corner.len())));
+                    return Err(Error::malformed(
+                        path,
+                        Location::Line(line),
+                        format!("a facet with {} vertices", corner.len()),
+                    ));
                 }
                 dedup.mesh.triangles.push([corner[0], corner[1], corner[2]]);
                 corner.clear();
@@ -265,7 +375,11 @@ fn parse_stl(path: &Path, bytes: &[u8]) -> Result<Mesh> {
         }
     }
     if !corner.is_empty() {
-        return Err(Error::truncated(path, Location::Line(last_line), "an unfinished facet"));
+        return Err(Error::truncated(
+            path,
+            Location::Line(last_line),
+            "an unfinished facet",
+        ));
     }
     Ok(dedup.mesh)
 }
@@ -294,18 +408,38 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
     let mut mesh = Mesh::default();
     let be = header.encoding == PlyEncoding::BinaryBigEndian;
     let mut faces: Vec<(Location, Vec<i64>)> = Vec::new();
-    if !header.elements.iter().any(|e| e.name == "vertex" && ["x", "y", "z"].iter().all(|a| e.properties.iter().any(|p| p.name == *a))) {
-        return Err(Error::malformed(path, Location::Line(1), "no vertex element with x, y, z"));
+    if !header.elements.iter().any(|e| {
+        e.name == "vertex"
+            && ["x", "y", "z"]
+                .iter()
+                .all(|a| e.properties.iter().any(|p| p.name == *a))
+    }) {
+        return Err(Error::malformed(
+            path,
+            Location::Line(1),
+            "no vertex element with x, y, z",
+        ));
     }
     if header.encoding == PlyEncoding::Ascii {
         let body = text(path, &bytes[header.len as usize..])?;
-        let mut lines = body.lines().enumerate().map(|(i, l)| (header.lines + 1 + i as u64, l));
+        let mut lines = body
+            .lines()
+            .enumerate()
+            .map(|(i, l)| (header.lines + 1 + i as u64, l));
         for e in &header.elements {
             for _ in 0..e.count {
-                let (line, row) = lines.next().ok_or_else(|| Error::truncated(path, Location::Line(header.lines + body.lines().count() as u64), format!("expected a '{}' row", e.name)))?;
+                let (line, row) = lines.next().ok_or_else(|| {
+                    Error::truncated(
+                        path,
+                        Location::Line(header.lines + body.lines().count() as u64),
+                        format!("expected a '{}' row", e.name),
+                    )
+                })?;
                 let mut words = row.split_ascii_whitespace();
                 let mut next = || -> Result<f64> {
-                    let w = words.next().ok_or_else(|| Error::malformed(path, Location::Line(line), "row too short"))?;
+                    let w = words.next().ok_or_else(|| {
+                        Error::malformed(path, Location::Line(line), "row too short")
+                    })?;
                     number(path, line, w)
                 };
                 let mut v = [0f64; 3];
@@ -326,7 +460,11 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                         PropertyKind::List { .. } => {
                             let n = next()?;
                             if !(0.0..=1e6).contains(&n) || n.fract() != 0.0 {
-                                return Err(Error::malformed(path, Location::Line(line), format!("list length {n}")));
+                                return Err(Error::malformed(
+                                    path,
+                                    Location::Line(line),
+                                    format!("list length {n}"),
+                                ));
                             }
                             for _ in 0..n as usize {
                                 let x = next()?;
@@ -338,7 +476,8 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                     }
                 }
                 if e.name == "vertex" {
-                    mesh.vertices.push(finite(path, Location::Line(line), mesh.vertices.len(), v)?);
+                    mesh.vertices
+                        .push(finite(path, Location::Line(line), mesh.vertices.len(), v)?);
                 } else if e.name == "face" {
                     faces.push((Location::Line(line), poly));
                 }
@@ -355,11 +494,16 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                     PropertyKind::List { count, .. } => count.size(),
                 })
                 .sum();
-            if e.count > 0 && (min_row == 0 || e.count as u128 * min_row as u128 > (bytes.len() - pos) as u128) {
+            if e.count > 0
+                && (min_row == 0 || e.count as u128 * min_row as u128 > (bytes.len() - pos) as u128)
+            {
                 return Err(Error::truncated(
                     path,
                     Location::Byte(bytes.len() as u64),
-                    format!("{} '{}' rows of at least {min_row} bytes do not fit", e.count, e.name),
+                    format!(
+                        "{} '{}' rows of at least {min_row} bytes do not fit",
+                        e.count, e.name
+                    ),
                 ));
             }
             if e.name != "vertex" && e.name != "face" {
@@ -371,7 +515,13 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                 let mut v = [0f64; 3];
                 let mut poly = Vec::new();
                 for p in &e.properties {
-                    let short = || Error::truncated(path, Location::Byte(bytes.len() as u64), format!("expected {} '{}' rows", e.count, e.name));
+                    let short = || {
+                        Error::truncated(
+                            path,
+                            Location::Byte(bytes.len() as u64),
+                            format!("expected {} '{}' rows", e.count, e.name),
+                        )
+                    };
                     match p.kind {
                         PropertyKind::Scalar(t) => {
                             let b = bytes.get(pos..pos + t.size()).ok_or_else(short)?;
@@ -391,19 +541,32 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                             let n = count.decode(b, be);
                             pos += count.size();
                             if n < 0.0 {
-                                return Err(Error::malformed(path, Location::Byte(start as u64), "negative list length"));
+                                return Err(Error::malformed(
+                                    path,
+                                    Location::Byte(start as u64),
+                                    "negative list length",
+                                ));
                             }
                             let n = n as usize;
                             let items = bytes.get(pos..pos + n * item.size()).ok_or_else(short)?;
                             pos += n * item.size();
                             if e.name == "face" && is_index_list(&p.name) {
-                                poly.extend(items.chunks_exact(item.size()).map(|c| item.decode(c, be) as i64));
+                                poly.extend(
+                                    items
+                                        .chunks_exact(item.size())
+                                        .map(|c| item.decode(c, be) as i64),
+                                );
                             }
                         }
                     }
                 }
                 if e.name == "vertex" {
-                    mesh.vertices.push(finite(path, Location::Byte(start as u64), mesh.vertices.len(), v)?);
+                    mesh.vertices.push(finite(
+                        path,
+                        Location::Byte(start as u64),
+                        mesh.vertices.len(),
+                        v,
+                    )?);
                 } else {
                     faces.push((Location::Byte(start as u64), poly));
                 }

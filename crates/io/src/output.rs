@@ -17,24 +17,38 @@ impl Output {
             Some(d) if !d.as_os_str().is_empty() => d,
             _ => Path::new("."),
         };
-        let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = target
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let temp = tempfile::Builder::new()
             .prefix(&format!(".{name}."))
             .suffix(".partial")
             .tempfile_in(dir)
             .map_err(|e| Error::io(target, e))?;
-        Ok(Output { temp, target: target.to_path_buf() })
+        Ok(Output {
+            temp,
+            target: target.to_path_buf(),
+        })
     }
 
     /// A second handle on the temporary file, for writers that own their file.
     pub(crate) fn file(&self) -> Result<File> {
-        self.temp.as_file().try_clone().map_err(|e| Error::io(&self.target, e))
+        self.temp
+            .as_file()
+            .try_clone()
+            .map_err(|e| Error::io(&self.target, e))
     }
 
     /// Flushes to disk and renames onto the target.
     pub(crate) fn commit(self) -> Result<()> {
-        self.temp.as_file().sync_all().map_err(|e| Error::io(&self.target, e))?;
-        self.temp.persist(&self.target).map_err(|e| Error::io(&self.target, e.error))?;
+        self.temp
+            .as_file()
+            .sync_all()
+            .map_err(|e| Error::io(&self.target, e))?;
+        self.temp
+            .persist(&self.target)
+            .map_err(|e| Error::io(&self.target, e.error))?;
         Ok(())
     }
 }

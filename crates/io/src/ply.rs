@@ -129,23 +129,38 @@ pub fn read_header(path: &Path, input: &mut dyn BufRead) -> Result<PlyHeader> {
         lineno += 1;
         len += n as u64;
         if n == 0 {
-            return Err(Error::truncated(path, Location::Line(lineno), "the header has no end_header line"));
+            return Err(Error::truncated(
+                path,
+                Location::Line(lineno),
+                "the header has no end_header line",
+            ));
         }
         if len > MAX_HEADER {
-            return Err(Error::malformed(path, Location::Line(lineno), "header longer than 1 MiB"));
+            return Err(Error::malformed(
+                path,
+                Location::Line(lineno),
+                "header longer than 1 MiB",
+            ));
         }
         let text = std::str::from_utf8(&line)
-            .map_err(|_| Error::malformed(path, Location::Line(lineno), "header line is not UTF-8"))?
+            .map_err(|_| {
+                Error::malformed(path, Location::Line(lineno), "header line is not UTF-8")
+            })?
             .trim_end_matches(['\n', '\r']);
         let mut words = text.split_ascii_whitespace();
         let keyword = words.next().unwrap_or("");
         if lineno == 1 {
             if text.trim() != "ply" {
-                return Err(Error::malformed(path, Location::Line(1), "does not start with 'ply'"));
+                return Err(Error::malformed(
+                    path,
+                    Location::Line(1),
+                    "does not start with 'ply'",
+                ));
             }
             continue;
         }
-        let bad = |msg: &str| Error::malformed(path, Location::Line(lineno), format!("{msg}: '{text}'"));
+        let bad =
+            |msg: &str| Error::malformed(path, Location::Line(lineno), format!("{msg}: '{text}'"));
         match keyword {
             "format" => {
                 encoding = Some(match (words.next(), words.next()) {
@@ -158,11 +173,18 @@ pub fn read_header(path: &Path, input: &mut dyn BufRead) -> Result<PlyHeader> {
             "comment" => comments.push(text.get(8..).unwrap_or("").to_string()),
             "obj_info" => obj_info.push(text.get(9..).unwrap_or("").to_string()),
             "element" => {
-                let (Some(name), Some(count), None) = (words.next(), words.next(), words.next()) else {
+                let (Some(name), Some(count), None) = (words.next(), words.next(), words.next())
+                else {
                     return Err(bad("expected 'element NAME COUNT'"));
                 };
-                let count = count.parse::<u64>().map_err(|_| bad("element count is not a number"))?;
-                elements.push(PlyElement { name: name.to_string(), count, properties: Vec::new() });
+                let count = count
+                    .parse::<u64>()
+                    .map_err(|_| bad("element count is not a number"))?;
+                elements.push(PlyElement {
+                    name: name.to_string(),
+                    count,
+                    properties: Vec::new(),
+                });
             }
             "property" => {
                 let Some(element) = elements.last_mut() else {
@@ -193,15 +215,26 @@ pub fn read_header(path: &Path, input: &mut dyn BufRead) -> Result<PlyHeader> {
                 if element.properties.iter().any(|p| p.name == name) {
                     return Err(bad("duplicate property"));
                 }
-                element.properties.push(PlyProperty { name: name.to_string(), kind });
+                element.properties.push(PlyProperty {
+                    name: name.to_string(),
+                    kind,
+                });
             }
             "end_header" => break,
             "" => {}
             _ => return Err(bad("unknown header keyword")),
         }
     }
-    let encoding = encoding.ok_or_else(|| Error::malformed(path, Location::Line(2), "no format line"))?;
-    Ok(PlyHeader { encoding, elements, comments, obj_info, len, lines: lineno })
+    let encoding =
+        encoding.ok_or_else(|| Error::malformed(path, Location::Line(2), "no format line"))?;
+    Ok(PlyHeader {
+        encoding,
+        elements,
+        comments,
+        obj_info,
+        len,
+        lines: lineno,
+    })
 }
 
 /// Where each vertex field sits in a binary row, and where its value goes.
@@ -233,7 +266,10 @@ fn vertex_layout(path: &Path, header: &PlyHeader) -> Result<(usize, VertexLayout
     let mut schema_dims = Vec::new();
     for (col, p) in vertex.properties.iter().enumerate() {
         let PropertyKind::Scalar(ty) = p.kind else {
-            return Err(Error::unsupported(path, format!("list property '{}' in the vertex element", p.name)));
+            return Err(Error::unsupported(
+                path,
+                format!("list property '{}' in the vertex element", p.name),
+            ));
         };
         match p.name.as_str() {
             "x" | "y" | "z" => {
@@ -250,9 +286,17 @@ fn vertex_layout(path: &Path, header: &PlyHeader) -> Result<(usize, VertexLayout
         offset += ty.size();
     }
     let [Some(x), Some(y), Some(z)] = xyz else {
-        return Err(Error::malformed(path, Location::Line(1), "the vertex element lacks x, y or z"));
+        return Err(Error::malformed(
+            path,
+            Location::Line(1),
+            "the vertex element lacks x, y or z",
+        ));
     };
-    let xyz_ty = if [x.1, y.1, z.1].contains(&ScalarType::F64) { ScalarType::F64 } else { x.1 };
+    let xyz_ty = if [x.1, y.1, z.1].contains(&ScalarType::F64) {
+        ScalarType::F64
+    } else {
+        x.1
+    };
     let layout = VertexLayout {
         record_len: offset,
         xyz: [x, y, z],
@@ -261,16 +305,33 @@ fn vertex_layout(path: &Path, header: &PlyHeader) -> Result<(usize, VertexLayout
         dim_col,
         ncols: vertex.properties.len(),
     };
-    Ok((vi, layout, Schema { xyz: xyz_ty, dims: schema_dims }))
+    Ok((
+        vi,
+        layout,
+        Schema {
+            xyz: xyz_ty,
+            dims: schema_dims,
+        },
+    ))
 }
 
 enum Body {
     /// A whole binary body in memory (memory-mapped file, or bytes), with the read position.
-    Slice { bytes: Box<dyn AsRef<[u8]> + Send>, pos: usize },
+    Slice {
+        bytes: Box<dyn AsRef<[u8]> + Send>,
+        pos: usize,
+    },
     /// A binary stream (stdin).
-    Stream { input: Box<dyn BufRead + Send>, buf: Vec<u8> },
+    Stream {
+        input: Box<dyn BufRead + Send>,
+        buf: Vec<u8>,
+    },
     /// Text rows.
-    Ascii { input: Box<dyn BufRead + Send>, line: u64, buf: String },
+    Ascii {
+        input: Box<dyn BufRead + Send>,
+        line: u64,
+        buf: String,
+    },
 }
 
 /// Reads the vertices of a PLY file in chunks.
@@ -292,7 +353,9 @@ impl PlySource {
         let mut reader = BufReader::new(file);
         let header = read_header(path, &mut reader)?;
         if header.encoding == PlyEncoding::Ascii {
-            reader.seek(SeekFrom::Start(header.len)).map_err(|e| Error::io(path, e))?;
+            reader
+                .seek(SeekFrom::Start(header.len))
+                .map_err(|e| Error::io(path, e))?;
             return PlySource::with_body(path, header, BodyInput::Stream(Box::new(reader)));
         }
         let file = reader.into_inner();
@@ -324,14 +387,23 @@ impl PlySource {
             (PlyEncoding::Ascii, BodyInput::Stream(mut input)) => {
                 let mut line = header.lines;
                 skip_ascii_rows(path, &mut *input, preceding, &mut line)?;
-                Body::Ascii { input, line, buf: String::new() }
+                Body::Ascii {
+                    input,
+                    line,
+                    buf: String::new(),
+                }
             }
             (PlyEncoding::Ascii, BodyInput::Bytes(bytes)) => {
                 let start = header.len as usize;
-                let mut input: Box<dyn BufRead + Send> = Box::new(Cursor::new(OwnedSlice { bytes, start }));
+                let mut input: Box<dyn BufRead + Send> =
+                    Box::new(Cursor::new(OwnedSlice { bytes, start }));
                 let mut line = header.lines;
                 skip_ascii_rows(path, &mut *input, preceding, &mut line)?;
-                Body::Ascii { input, line, buf: String::new() }
+                Body::Ascii {
+                    input,
+                    line,
+                    buf: String::new(),
+                }
             }
             (_, BodyInput::Bytes(bytes)) => {
                 let mut pos = header.len as usize;
@@ -343,9 +415,15 @@ impl PlySource {
             }
             (_, BodyInput::Stream(input)) => {
                 if !preceding.is_empty() {
-                    return Err(Error::unsupported(path, "binary PLY on stdin must have the vertex element first"));
+                    return Err(Error::unsupported(
+                        path,
+                        "binary PLY on stdin must have the vertex element first",
+                    ));
                 }
-                Body::Stream { input, buf: Vec::new() }
+                Body::Stream {
+                    input,
+                    buf: Vec::new(),
+                }
             }
         };
         let info = SourceInfo {
@@ -356,7 +434,15 @@ impl PlySource {
             las_header: None,
             ply: Some(header),
         };
-        Ok(PlySource { info, layout, body, big_endian, next: 0, total, vertex_last })
+        Ok(PlySource {
+            info,
+            layout,
+            body,
+            big_endian,
+            next: 0,
+            total,
+            vertex_last,
+        })
     }
 }
 
@@ -377,14 +463,27 @@ impl AsRef<[u8]> for OwnedSlice {
     }
 }
 
-fn skip_ascii_rows(path: &Path, input: &mut dyn BufRead, elements: &[PlyElement], line: &mut u64) -> Result<()> {
+fn skip_ascii_rows(
+    path: &Path,
+    input: &mut dyn BufRead,
+    elements: &[PlyElement],
+    line: &mut u64,
+) -> Result<()> {
     let mut buf = Vec::new();
     for e in elements {
         for _ in 0..e.count {
             buf.clear();
             *line += 1;
-            if input.read_until(b'\n', &mut buf).map_err(|err| Error::io(path, err))? == 0 {
-                return Err(Error::truncated(path, Location::Line(*line), format!("expected a '{}' row", e.name)));
+            if input
+                .read_until(b'\n', &mut buf)
+                .map_err(|err| Error::io(path, err))?
+                == 0
+            {
+                return Err(Error::truncated(
+                    path,
+                    Location::Line(*line),
+                    format!("expected a '{}' row", e.name),
+                ));
             }
         }
     }
@@ -392,8 +491,20 @@ fn skip_ascii_rows(path: &Path, input: &mut dyn BufRead, elements: &[PlyElement]
 }
 
 /// Returns the position after `e`'s rows starting at `pos`.
-pub(crate) fn skip_binary_rows(path: &Path, all: &[u8], pos: usize, e: &PlyElement, be: bool) -> Result<usize> {
-    let truncated = |at: usize| Error::truncated(path, Location::Byte(at as u64), format!("expected {} '{}' rows", e.count, e.name));
+pub(crate) fn skip_binary_rows(
+    path: &Path,
+    all: &[u8],
+    pos: usize,
+    e: &PlyElement,
+    be: bool,
+) -> Result<usize> {
+    let truncated = |at: usize| {
+        Error::truncated(
+            path,
+            Location::Byte(at as u64),
+            format!("expected {} '{}' rows", e.count, e.name),
+        )
+    };
     if let Some(size) = e.fixed_size() {
         let need = (e.count as u128) * (size as u128);
         if (all.len() - pos) as u128 >= need {
@@ -412,7 +523,11 @@ pub(crate) fn skip_binary_rows(path: &Path, all: &[u8], pos: usize, e: &PlyEleme
                     }
                     let n = count.decode(&all[pos..], be);
                     if n < 0.0 {
-                        return Err(Error::malformed(path, Location::Byte(pos as u64), "negative list length"));
+                        return Err(Error::malformed(
+                            path,
+                            Location::Byte(pos as u64),
+                            "negative list length",
+                        ));
                     }
                     pos += count.size() + n as usize * item.size();
                 }
@@ -450,14 +565,28 @@ impl PointSource for PlySource {
                     return Err(Error::truncated(
                         &path,
                         Location::Byte(all.len() as u64),
-                        format!("the header declares {} vertices, the body holds {}", self.total, first + whole as u64),
+                        format!(
+                            "the header declares {} vertices, the body holds {}",
+                            self.total,
+                            first + whole as u64
+                        ),
                     ));
                 }
-                decode_binary(&self.layout, &all[*pos..*pos + need], self.big_endian, first, &path, chunk, &mut cols)?;
+                decode_binary(
+                    &self.layout,
+                    &all[*pos..*pos + need],
+                    self.big_endian,
+                    first,
+                    &path,
+                    chunk,
+                    &mut cols,
+                )?;
                 *pos += need;
                 if self.vertex_last && first + n as u64 == self.total {
                     let rest = &all[*pos..];
-                    if rest.len() >= self.layout.record_len.max(1) && !rest.iter().all(u8::is_ascii_whitespace) {
+                    if rest.len() >= self.layout.record_len.max(1)
+                        && !rest.iter().all(u8::is_ascii_whitespace)
+                    {
                         return Err(Error::malformed(
                             &path,
                             Location::Byte(*pos as u64),
@@ -472,32 +601,59 @@ impl PointSource for PlySource {
             }
             Body::Stream { input, buf } => {
                 buf.resize(n * self.layout.record_len, 0);
-                let offset = self.info.ply.as_ref().map_or(0, |h| h.len) + first * self.layout.record_len as u64;
+                let offset = self.info.ply.as_ref().map_or(0, |h| h.len)
+                    + first * self.layout.record_len as u64;
                 if let Err(e) = input.read_exact(buf) {
                     return Err(if e.kind() == std::io::ErrorKind::UnexpectedEof {
-                        Error::truncated(&path, Location::Byte(offset), format!("the header declares {} vertices", self.total))
+                        Error::truncated(
+                            &path,
+                            Location::Byte(offset),
+                            format!("the header declares {} vertices", self.total),
+                        )
                     } else {
                         Error::io(&path, e)
                     });
                 }
-                decode_binary(&self.layout, buf, self.big_endian, first, &path, chunk, &mut cols)?;
+                decode_binary(
+                    &self.layout,
+                    buf,
+                    self.big_endian,
+                    first,
+                    &path,
+                    chunk,
+                    &mut cols,
+                )?;
             }
             Body::Ascii { input, line, buf } => {
                 for i in 0..n {
                     buf.clear();
                     *line += 1;
                     let got = input.read_line(buf).map_err(|e| match e.kind() {
-                        std::io::ErrorKind::InvalidData => Error::malformed(&path, Location::Line(*line), "not UTF-8"),
+                        std::io::ErrorKind::InvalidData => {
+                            Error::malformed(&path, Location::Line(*line), "not UTF-8")
+                        }
                         _ => Error::io(&path, e),
                     })?;
                     if got == 0 {
                         return Err(Error::truncated(
                             &path,
                             Location::Line(*line),
-                            format!("the header declares {} vertices, the body holds {}", self.total, first + i as u64),
+                            format!(
+                                "the header declares {} vertices, the body holds {}",
+                                self.total,
+                                first + i as u64
+                            ),
                         ));
                     }
-                    parse_ascii_row(&self.layout, buf, *line, first + i as u64, &path, chunk, &mut cols)?;
+                    parse_ascii_row(
+                        &self.layout,
+                        buf,
+                        *line,
+                        first + i as u64,
+                        &path,
+                        chunk,
+                        &mut cols,
+                    )?;
                 }
                 if self.vertex_last && first + n as u64 == self.total {
                     loop {
@@ -510,7 +666,10 @@ impl PointSource for PlySource {
                             return Err(Error::malformed(
                                 &path,
                                 Location::Line(*line),
-                                format!("data after the {} vertices the header declares", self.total),
+                                format!(
+                                    "data after the {} vertices the header declares",
+                                    self.total
+                                ),
                             ));
                         }
                     }
@@ -537,7 +696,11 @@ fn decode_binary(
     chunk.xyz.reserve(body.len() / rl.max(1));
     let [(ox, tx), (oy, ty), (oz, tz)] = layout.xyz;
     for (i, rec) in body.chunks_exact(rl).enumerate() {
-        let p = [tx.decode(&rec[ox..], be), ty.decode(&rec[oy..], be), tz.decode(&rec[oz..], be)];
+        let p = [
+            tx.decode(&rec[ox..], be),
+            ty.decode(&rec[oy..], be),
+            tz.decode(&rec[oz..], be),
+        ];
         if !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
             let value = p.into_iter().find(|v| !v.is_finite()).unwrap_or(f64::NAN);
             return Err(Error::NonFinite {
@@ -562,7 +725,11 @@ fn extend_column(col: &mut Vec<f64>, body: &[u8], rl: usize, o: usize, ty: Scala
             col.extend(body.chunks_exact(rl).map(|r| {
                 let mut a = [0u8; $n];
                 a.copy_from_slice(&r[o..o + $n]);
-                (if be { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }) as f64
+                (if be {
+                    <$t>::from_be_bytes(a)
+                } else {
+                    <$t>::from_le_bytes(a)
+                }) as f64
             }))
         };
     }
@@ -598,14 +765,22 @@ fn parse_ascii_row(
     let mut words = text.split_ascii_whitespace();
     for (k, v) in vals.iter_mut().enumerate() {
         let w = words.next().ok_or_else(|| {
-            Error::malformed(path, Location::Line(line), format!("expected {} values, found {k}", layout.ncols))
+            Error::malformed(
+                path,
+                Location::Line(line),
+                format!("expected {} values, found {k}", layout.ncols),
+            )
         })?;
-        *v = w
-            .parse::<f64>()
-            .map_err(|_| Error::malformed(path, Location::Line(line), format!("'{w}' is not a number")))?;
+        *v = w.parse::<f64>().map_err(|_| {
+            Error::malformed(path, Location::Line(line), format!("'{w}' is not a number"))
+        })?;
     }
     if words.next().is_some() {
-        return Err(Error::malformed(path, Location::Line(line), format!("more than {} values", layout.ncols)));
+        return Err(Error::malformed(
+            path,
+            Location::Line(line),
+            format!("more than {} values", layout.ncols),
+        ));
     }
     // Values typed float are rounded to f32 as a binary file would hold them.
     for (k, &(_, ty)) in layout.xyz.iter().enumerate() {
@@ -620,12 +795,21 @@ fn parse_ascii_row(
     }
     let p = layout.xyz_col.map(|c| vals[c]);
     if let Some(&value) = p.iter().find(|v| !v.is_finite()) {
-        return Err(Error::NonFinite { path: path.to_path_buf(), location: Location::Line(line), index, value });
+        return Err(Error::NonFinite {
+            path: path.to_path_buf(),
+            location: Location::Line(line),
+            index,
+            value,
+        });
     }
     for (k, &(_, ty)) in layout.dims.iter().enumerate() {
         let v = vals[layout.dim_col[k]];
         if !ty.is_float() && !ty.holds(v) {
-            return Err(Error::malformed(path, Location::Line(line), format!("{v} does not fit the {ty} property")));
+            return Err(Error::malformed(
+                path,
+                Location::Line(line),
+                format!("{v} does not fit the {ty} property"),
+            ));
         }
         cols[k].push(v);
     }
@@ -672,22 +856,41 @@ impl Write for Stdout {
 
 impl WriteSeek for Stdout {
     fn seek_to(&mut self, _: u64) -> std::io::Result<()> {
-        Err(std::io::Error::new(std::io::ErrorKind::Unsupported, "stdout cannot seek"))
+        Err(std::io::Error::new(
+            std::io::ErrorKind::Unsupported,
+            "stdout cannot seek",
+        ))
     }
 }
 
 const COUNT_WIDTH: usize = 20;
 
 impl PlySink {
-    pub(crate) fn create(path: &Path, source: &SourceInfo, encoding: PlyEncoding) -> Result<PlySink> {
+    pub(crate) fn create(
+        path: &Path,
+        source: &SourceInfo,
+        encoding: PlyEncoding,
+    ) -> Result<PlySink> {
         let (out, output): (Box<dyn WriteSeek>, Option<Output>) = if path == Path::new("-") {
             if source.point_count.is_none() {
-                return Err(Error::unsupported(path, "PLY to stdout needs a source that knows its point count"));
+                return Err(Error::unsupported(
+                    path,
+                    "PLY to stdout needs a source that knows its point count",
+                ));
             }
-            (Box::new(Stdout(std::io::BufWriter::with_capacity(1 << 20, std::io::stdout()))), None)
+            (
+                Box::new(Stdout(std::io::BufWriter::with_capacity(
+                    1 << 20,
+                    std::io::stdout(),
+                ))),
+                None,
+            )
         } else {
             let output = Output::create(path)?;
-            (Box::new(std::io::BufWriter::with_capacity(1 << 20, output.file()?)), Some(output))
+            (
+                Box::new(std::io::BufWriter::with_capacity(1 << 20, output.file()?)),
+                Some(output),
+            )
         };
         let xyz = match source.schema.xyz {
             ScalarType::F32 => ScalarType::F32,
@@ -740,7 +943,9 @@ impl PlySink {
             h.push_str(&format!("property {} {}\n", d.ty.ply_name(), d.name));
         }
         h.push_str("end_header\n");
-        self.out.write_all(h.as_bytes()).map_err(|e| Error::io(&self.path, e))
+        self.out
+            .write_all(h.as_bytes())
+            .map_err(|e| Error::io(&self.path, e))
     }
 }
 
@@ -779,7 +984,9 @@ impl PointSink for PlySink {
                 }
             }
         }
-        self.out.write_all(&self.buf).map_err(|e| Error::io(&self.path, e))?;
+        self.out
+            .write_all(&self.buf)
+            .map_err(|e| Error::io(&self.path, e))?;
         self.written += chunk.len() as u64;
         Ok(())
     }
@@ -795,9 +1002,13 @@ impl PointSink for PlySink {
             }
         }
         if let Some((pos, width)) = self.count_field {
-            self.out.seek_to(pos).map_err(|e| Error::io(&self.path, e))?;
+            self.out
+                .seek_to(pos)
+                .map_err(|e| Error::io(&self.path, e))?;
             let field = format!("{:>width$}", self.written);
-            self.out.write_all(field.as_bytes()).map_err(|e| Error::io(&self.path, e))?;
+            self.out
+                .write_all(field.as_bytes())
+                .map_err(|e| Error::io(&self.path, e))?;
         }
         self.out.flush().map_err(|e| Error::io(&self.path, e))?;
         drop(self.out);

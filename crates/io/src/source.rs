@@ -53,14 +53,18 @@ pub fn open(path: &Path) -> Result<Box<dyn PointSource>> {
         return match Format::detect(path, &head)? {
             Format::Ply => Ok(Box::new(PlySource::from_reader(path, input)?)),
             Format::Xyz | Format::Csv => Ok(Box::new(XyzSource::from_reader(path, input)?)),
-            Format::Las | Format::Laz => {
-                Err(Error::unsupported(path, "LAS/LAZ cannot be read from stdin (the reader needs to seek)"))
-            }
+            Format::Las | Format::Laz => Err(Error::unsupported(
+                path,
+                "LAS/LAZ cannot be read from stdin (the reader needs to seek)",
+            )),
         };
     }
     let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
     let mut head = Vec::with_capacity(512);
-    file.by_ref().take(512).read_to_end(&mut head).map_err(|e| Error::io(path, e))?;
+    file.by_ref()
+        .take(512)
+        .read_to_end(&mut head)
+        .map_err(|e| Error::io(path, e))?;
     drop(file);
     match Format::detect(path, &head)? {
         Format::Las | Format::Laz => Ok(Box::new(LasSource::open(path)?)),
@@ -75,12 +79,20 @@ pub fn columns<'a>(info: &SourceInfo, chunk: &'a PointChunk) -> Result<Cow<'a, [
         Attributes::Columns(c) => Ok(Cow::Borrowed(c)),
         Attributes::Las(data) => {
             let header = info.las_header.as_ref().ok_or_else(|| {
-                Error::unsupported(&info.path, "LAS records in a chunk from a source without a LAS header")
+                Error::unsupported(
+                    &info.path,
+                    "LAS records in a chunk from a source without a LAS header",
+                )
             })?;
             let extra = crate::las::extra_dims(header);
-            Ok(Cow::Owned(crate::las::records_to_columns(&info.path, data, &extra)?))
+            Ok(Cow::Owned(crate::las::records_to_columns(
+                &info.path, data, &extra,
+            )?))
         }
-        Attributes::None => Ok(Cow::Owned(vec![vec![0.0; chunk.len()]; info.schema.dims.len()])),
+        Attributes::None => Ok(Cow::Owned(vec![
+            vec![0.0; chunk.len()];
+            info.schema.dims.len()
+        ])),
     }
 }
 

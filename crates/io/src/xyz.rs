@@ -28,7 +28,8 @@ pub struct XyzSource {
 }
 
 fn split(line: &str) -> impl Iterator<Item = &str> {
-    line.split(|c: char| c.is_ascii_whitespace() || c == ',' || c == ';').filter(|w| !w.is_empty())
+    line.split(|c: char| c.is_ascii_whitespace() || c == ',' || c == ';')
+        .filter(|w| !w.is_empty())
 }
 
 fn strip_comment(line: &str) -> &str {
@@ -54,9 +55,17 @@ impl XyzSource {
                 break None;
             }
             let trimmed = buf.trim();
-            if let Some(comment) = trimmed.strip_prefix('#').or_else(|| trimmed.strip_prefix("//")) {
+            if let Some(comment) = trimmed
+                .strip_prefix('#')
+                .or_else(|| trimmed.strip_prefix("//"))
+            {
                 let words: Vec<String> = split(comment).map(str::to_string).collect();
-                if words.len() >= 3 && words[..3].iter().map(|w| w.to_ascii_lowercase()).eq(["x", "y", "z"]) {
+                if words.len() >= 3
+                    && words[..3]
+                        .iter()
+                        .map(|w| w.to_ascii_lowercase())
+                        .eq(["x", "y", "z"])
+                {
                     names = Some(words);
                 }
                 continue;
@@ -67,12 +76,26 @@ impl XyzSource {
                 continue;
             }
             if words.iter().any(|w| w.parse::<f64>().is_err()) {
-                if words.len() >= 3 && words[..3].iter().map(|w| w.to_ascii_lowercase()).eq(["x", "y", "z"]) && names.is_none() && line == 1 {
+                if words.len() >= 3
+                    && words[..3]
+                        .iter()
+                        .map(|w| w.to_ascii_lowercase())
+                        .eq(["x", "y", "z"])
+                    && names.is_none()
+                    && line == 1
+                {
                     names = Some(words.iter().map(|w| w.to_string()).collect());
                     continue;
                 }
-                let bad = words.iter().find(|w| w.parse::<f64>().is_err()).unwrap_or(&"");
-                return Err(Error::malformed(path, Location::Line(line), format!("'{bad}' is not a number")));
+                let bad = words
+                    .iter()
+                    .find(|w| w.parse::<f64>().is_err())
+                    .unwrap_or(&"");
+                return Err(Error::malformed(
+                    path,
+                    Location::Line(line),
+                    format!("'{bad}' is not a number"),
+                ));
             }
             break Some((line, buf.clone()));
         };
@@ -83,7 +106,11 @@ impl XyzSource {
         };
         if ncols < 3 {
             let l = pending.as_ref().map_or(line, |p| p.0);
-            return Err(Error::malformed(path, Location::Line(l), format!("{ncols} columns; x y z needs at least 3")));
+            return Err(Error::malformed(
+                path,
+                Location::Line(l),
+                format!("{ncols} columns; x y z needs at least 3"),
+            ));
         }
         let names = match names {
             Some(n) if n.len() == ncols => n[3..].to_vec(),
@@ -91,27 +118,64 @@ impl XyzSource {
         };
         let schema = Schema {
             xyz: ScalarType::F64,
-            dims: names.into_iter().map(|n| Dimension::new(n, ScalarType::F64)).collect(),
+            dims: names
+                .into_iter()
+                .map(|n| Dimension::new(n, ScalarType::F64))
+                .collect(),
         };
-        let format = if Format::from_extension(path) == Some(Format::Csv) { Format::Csv } else { Format::Xyz };
-        let info = SourceInfo { path: path.to_path_buf(), format, point_count: None, schema, las_header: None, ply: None };
-        Ok(XyzSource { input, info, ncols, line, next: 0, pending, buf })
+        let format = if Format::from_extension(path) == Some(Format::Csv) {
+            Format::Csv
+        } else {
+            Format::Xyz
+        };
+        let info = SourceInfo {
+            path: path.to_path_buf(),
+            format,
+            point_count: None,
+            schema,
+            las_header: None,
+            ply: None,
+        };
+        Ok(XyzSource {
+            input,
+            info,
+            ncols,
+            line,
+            next: 0,
+            pending,
+            buf,
+        })
     }
 
-    fn parse_row(&self, text: &str, line: u64, chunk: &mut PointChunk, cols: &mut [Vec<f64>]) -> Result<bool> {
+    fn parse_row(
+        &self,
+        text: &str,
+        line: u64,
+        chunk: &mut PointChunk,
+        cols: &mut [Vec<f64>],
+    ) -> Result<bool> {
         let path = &self.info.path;
         let mut n = 0usize;
         let mut xyz = [0f64; 3];
         for w in split(strip_comment(text)) {
             if n == self.ncols {
-                return Err(Error::malformed(path, Location::Line(line), format!("more than {} columns", self.ncols)));
+                return Err(Error::malformed(
+                    path,
+                    Location::Line(line),
+                    format!("more than {} columns", self.ncols),
+                ));
             }
-            let v = w
-                .parse::<f64>()
-                .map_err(|_| Error::malformed(path, Location::Line(line), format!("'{w}' is not a number")))?;
+            let v = w.parse::<f64>().map_err(|_| {
+                Error::malformed(path, Location::Line(line), format!("'{w}' is not a number"))
+            })?;
             if n < 3 {
                 if !v.is_finite() {
-                    return Err(Error::NonFinite { path: path.clone(), location: Location::Line(line), index: self.next + chunk.len() as u64, value: v });
+                    return Err(Error::NonFinite {
+                        path: path.clone(),
+                        location: Location::Line(line),
+                        index: self.next + chunk.len() as u64,
+                        value: v,
+                    });
                 }
                 xyz[n] = v;
             } else {
@@ -126,7 +190,11 @@ impl XyzSource {
             for c in cols[..n.saturating_sub(3)].iter_mut() {
                 c.pop();
             }
-            return Err(Error::malformed(path, Location::Line(line), format!("{n} columns, expected {}", self.ncols)));
+            return Err(Error::malformed(
+                path,
+                Location::Line(line),
+                format!("{n} columns, expected {}", self.ncols),
+            ));
         }
         chunk.xyz.push(xyz);
         Ok(true)
@@ -135,7 +203,9 @@ impl XyzSource {
 
 fn read_line(path: &Path, input: &mut dyn BufRead, buf: &mut String, line: u64) -> Result<usize> {
     input.read_line(buf).map_err(|e| match e.kind() {
-        std::io::ErrorKind::InvalidData => Error::malformed(path, Location::Line(line), "not UTF-8 text"),
+        std::io::ErrorKind::InvalidData => {
+            Error::malformed(path, Location::Line(line), "not UTF-8 text")
+        }
         _ => Error::io(path, e),
     })
 }
@@ -192,13 +262,30 @@ pub struct XyzSink {
 impl XyzSink {
     pub(crate) fn create(path: &Path, source: &SourceInfo, csv: bool) -> Result<XyzSink> {
         let (out, output): (Box<dyn Write + Send>, Option<Output>) = if path == Path::new("-") {
-            (Box::new(std::io::BufWriter::with_capacity(1 << 20, std::io::stdout())), None)
+            (
+                Box::new(std::io::BufWriter::with_capacity(
+                    1 << 20,
+                    std::io::stdout(),
+                )),
+                None,
+            )
         } else {
             let output = Output::create(path)?;
-            (Box::new(std::io::BufWriter::with_capacity(1 << 20, output.file()?)), Some(output))
+            (
+                Box::new(std::io::BufWriter::with_capacity(1 << 20, output.file()?)),
+                Some(output),
+            )
         };
         let sep = if csv { ',' } else { ' ' };
-        let mut sink = XyzSink { out, output, path: path.to_path_buf(), source: source.clone(), sep, written: 0, text: String::new() };
+        let mut sink = XyzSink {
+            out,
+            output,
+            path: path.to_path_buf(),
+            source: source.clone(),
+            sep,
+            written: 0,
+            text: String::new(),
+        };
         let dims = &sink.source.schema.dims;
         if csv || !dims.is_empty() {
             let mut h = String::from(if csv { "" } else { "# " });
@@ -208,7 +295,9 @@ impl XyzSink {
                 h.push_str(&d.name);
             }
             h.push('\n');
-            sink.out.write_all(h.as_bytes()).map_err(|e| Error::io(path, e))?;
+            sink.out
+                .write_all(h.as_bytes())
+                .map_err(|e| Error::io(path, e))?;
         }
         Ok(sink)
     }
@@ -231,7 +320,9 @@ impl PointSink for XyzSink {
             }
             self.text.push('\n');
         }
-        self.out.write_all(self.text.as_bytes()).map_err(|e| Error::io(&self.path, e))?;
+        self.out
+            .write_all(self.text.as_bytes())
+            .map_err(|e| Error::io(&self.path, e))?;
         self.written += chunk.len() as u64;
         Ok(())
     }

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use pointclean_io::ply::PlyEncoding;
 use pointclean_io::{
-    create, open, read_all, Attributes, Dimension, Error, Format, Location, Mesh, MeshFormat, PointChunk, PointSink,
-    ScalarType, Schema, SinkOptions, SourceInfo,
+    create, open, read_all, Attributes, Dimension, Error, Format, Location, Mesh, MeshFormat,
+    PointChunk, PointSink, ScalarType, Schema, SinkOptions, SourceInfo,
 };
 
 fn shared_las() -> Option<PathBuf> {
@@ -59,7 +59,12 @@ fn assert_bounds_match_data(path: &Path) {
     let got = [[b.min.x, b.min.y, b.min.z], [b.max.x, b.max.y, b.max.z]];
     let scale = [t.x.scale, t.y.scale, t.z.scale];
     for k in 0..3 {
-        assert!((got[0][k] - lo[k]).abs() <= scale[k] * 1.01 && (got[1][k] - hi[k]).abs() <= scale[k] * 1.01, "{}: bounds {b:?} vs data {lo:?} {hi:?}", path.display());
+        assert!(
+            (got[0][k] - lo[k]).abs() <= scale[k] * 1.01
+                && (got[1][k] - hi[k]).abs() <= scale[k] * 1.01,
+            "{}: bounds {b:?} vs data {lo:?} {hi:?}",
+            path.display()
+        );
     }
 }
 
@@ -75,7 +80,13 @@ fn convert(input: &Path, output: &Path) -> u64 {
 
 /// Header fields that must survive a rewrite (all but compression, offsets, and what the writer recomputes).
 fn assert_headers_equal(a: &las::Header, b: &las::Header, what: &str) {
-    let strip = |h: &las::Header| -> Vec<las::Vlr> { h.vlrs().iter().filter(|v| !las::laz::is_laszip_vlr(v)).cloned().collect() };
+    let strip = |h: &las::Header| -> Vec<las::Vlr> {
+        h.vlrs()
+            .iter()
+            .filter(|v| !las::laz::is_laszip_vlr(v))
+            .cloned()
+            .collect()
+    };
     assert_eq!(a.version(), b.version(), "{what}: version");
     let (mut fa, mut fb) = (*a.point_format(), *b.point_format());
     fa.is_compressed = false;
@@ -86,11 +97,27 @@ fn assert_headers_equal(a: &las::Header, b: &las::Header, what: &str) {
     assert_eq!(a.evlrs(), b.evlrs(), "{what}: evlrs");
     assert_eq!(a.number_of_points(), b.number_of_points(), "{what}: count");
     assert_eq!(a.guid(), b.guid(), "{what}: guid");
-    assert_eq!(a.system_identifier(), b.system_identifier(), "{what}: system id");
-    assert_eq!(a.generating_software(), b.generating_software(), "{what}: software");
-    assert_eq!(a.file_source_id(), b.file_source_id(), "{what}: file source id");
+    assert_eq!(
+        a.system_identifier(),
+        b.system_identifier(),
+        "{what}: system id"
+    );
+    assert_eq!(
+        a.generating_software(),
+        b.generating_software(),
+        "{what}: software"
+    );
+    assert_eq!(
+        a.file_source_id(),
+        b.file_source_id(),
+        "{what}: file source id"
+    );
     assert_eq!(a.date(), b.date(), "{what}: date");
-    assert_eq!(a.gps_time_type(), b.gps_time_type(), "{what}: gps time type");
+    assert_eq!(
+        a.gps_time_type(),
+        b.gps_time_type(),
+        "{what}: gps time type"
+    );
     // Points-by-return are recomputed by the writer from the records (some inputs' headers disagree with their
     // own data, e.g. simple1_4.las), like the bounds.
 }
@@ -125,7 +152,16 @@ fn las_and_laz_round_trips_are_lossless_on_every_shared_file() {
         for p in [&las_out, &laz_out, &back, &laz2] {
             assert_bounds_match_data(p);
         }
-        assert!(open(&laz_out).unwrap().info().las_header.as_ref().unwrap().point_format().is_compressed);
+        assert!(
+            open(&laz_out)
+                .unwrap()
+                .info()
+                .las_header
+                .as_ref()
+                .unwrap()
+                .point_format()
+                .is_compressed
+        );
         n += 1;
     }
     assert!(n >= 10, "only {n} files in {}", dir.display());
@@ -134,7 +170,10 @@ fn las_and_laz_round_trips_are_lossless_on_every_shared_file() {
 #[test]
 fn laz_decodes_to_its_las_twin() {
     let Some(dir) = shared_las() else { return };
-    let twins = [("autzen_trim.las", "autzen_trim.laz"), ("simple.las", "simple.laz")];
+    let twins = [
+        ("autzen_trim.las", "autzen_trim.laz"),
+        ("simple.las", "simple.laz"),
+    ];
     for (las_name, laz_name) in twins {
         let (ha, ra) = las_records(&dir.join(las_name), 1 << 20);
         let (hb, rb) = las_records(&dir.join(laz_name), 3333);
@@ -148,7 +187,12 @@ fn laz_decodes_to_its_las_twin() {
 fn las_to_ply_to_las_keeps_every_field() {
     let Some(dir) = shared_las() else { return };
     let tmp = tempfile::tempdir().unwrap();
-    for name in ["simple.las", "test1_4.las", "simple1_4.las", "vegetation_1_3.las"] {
+    for name in [
+        "simple.las",
+        "test1_4.las",
+        "simple1_4.las",
+        "vegetation_1_3.las",
+    ] {
         let src = dir.join(name);
         let ply = tmp.path().join(format!("{name}.ply"));
         convert(&src, &ply);
@@ -156,17 +200,26 @@ fn las_to_ply_to_las_keeps_every_field() {
         let (info1, all1) = read_all(&ply).unwrap();
         assert_eq!(info0.schema.dims, info1.schema.dims, "{name}: attributes");
         assert!(all0.xyz == all1.xyz, "{name}: coordinates");
-        let (Attributes::Columns(c0), Attributes::Columns(c1)) = (&all0.attributes, &all1.attributes) else { panic!() };
+        let (Attributes::Columns(c0), Attributes::Columns(c1)) =
+            (&all0.attributes, &all1.attributes)
+        else {
+            panic!()
+        };
         assert!(c0 == c1, "{name}: attribute values");
         // And back to LAS: every point's fields equal the original's.
         let back = tmp.path().join(format!("{name}.back.las"));
         convert(&ply, &back);
         let (_, all2) = read_all(&back).unwrap();
-        let Attributes::Columns(c2) = &all2.attributes else { panic!() };
+        let Attributes::Columns(c2) = &all2.attributes else {
+            panic!()
+        };
         assert!(c0 == c2, "{name}: fields after PLY→LAS");
         for (a, b) in all0.xyz.iter().zip(&all2.xyz) {
             for k in 0..3 {
-                assert!((a[k] - b[k]).abs() < 1e-6 * a[k].abs().max(1.0), "{name}: {a:?} vs {b:?}");
+                assert!(
+                    (a[k] - b[k]).abs() < 1e-6 * a[k].abs().max(1.0),
+                    "{name}: {a:?} vs {b:?}"
+                );
             }
         }
     }
@@ -185,12 +238,17 @@ fn generated_cloud(n: usize) -> (SourceInfo, PointChunk) {
         ("id", ScalarType::U32),
         ("delta", ScalarType::I32),
     ];
-    let schema = Schema { xyz: ScalarType::F32, dims: types.iter().map(|(n, t)| Dimension::new(*n, *t)).collect() };
+    let schema = Schema {
+        xyz: ScalarType::F32,
+        dims: types.iter().map(|(n, t)| Dimension::new(*n, *t)).collect(),
+    };
     let mut chunk = PointChunk::default();
     let mut cols = vec![Vec::new(); types.len()];
     for i in 0..n {
         chunk.index.push(i as u64);
-        chunk.xyz.push([0, 1, 2].map(|_| (rng.uniform() * 200.0 - 100.0) as f32 as f64));
+        chunk
+            .xyz
+            .push([0, 1, 2].map(|_| (rng.uniform() * 200.0 - 100.0) as f32 as f64));
         for (c, (_, t)) in cols.iter_mut().zip(types) {
             let u = rng.uniform();
             c.push(match t {
@@ -206,7 +264,14 @@ fn generated_cloud(n: usize) -> (SourceInfo, PointChunk) {
         }
     }
     chunk.attributes = Attributes::Columns(cols);
-    let info = SourceInfo { path: "generated".into(), format: Format::Ply, point_count: Some(n as u64), schema, las_header: None, ply: None };
+    let info = SourceInfo {
+        path: "generated".into(),
+        format: Format::Ply,
+        point_count: Some(n as u64),
+        schema,
+        las_header: None,
+        ply: None,
+    };
     (info, chunk)
 }
 
@@ -220,14 +285,30 @@ fn write(path: &Path, info: &SourceInfo, chunk: &PointChunk, options: &SinkOptio
 fn ply_round_trips_in_all_three_encodings() {
     let tmp = tempfile::tempdir().unwrap();
     let (info, chunk) = generated_cloud(2000);
-    for enc in [PlyEncoding::Ascii, PlyEncoding::BinaryLittleEndian, PlyEncoding::BinaryBigEndian] {
+    for enc in [
+        PlyEncoding::Ascii,
+        PlyEncoding::BinaryLittleEndian,
+        PlyEncoding::BinaryBigEndian,
+    ] {
         let path = tmp.path().join(format!("{enc:?}.ply"));
-        write(&path, &info, &chunk, &SinkOptions { ply_encoding: enc, ..Default::default() });
+        write(
+            &path,
+            &info,
+            &chunk,
+            &SinkOptions {
+                ply_encoding: enc,
+                ..Default::default()
+            },
+        );
         let (back_info, back) = read_all(&path).unwrap();
         assert_eq!(back_info.ply.as_ref().unwrap().encoding, enc);
         assert_eq!(back_info.schema, info.schema, "{enc:?}");
         assert!(back.xyz == chunk.xyz, "{enc:?}: coordinates differ");
-        let (Attributes::Columns(a), Attributes::Columns(b)) = (&back.attributes, &chunk.attributes) else { panic!() };
+        let (Attributes::Columns(a), Attributes::Columns(b)) =
+            (&back.attributes, &chunk.attributes)
+        else {
+            panic!()
+        };
         assert!(a == b, "{enc:?}: attributes differ");
         // Read again in small chunks: same points, indices in order.
         let mut source = open(&path).unwrap();
@@ -251,10 +332,26 @@ fn xyz_round_trip_keeps_extra_columns() {
         let path = tmp.path().join(format!("cloud.{ext}"));
         write(&path, &info, &chunk, &SinkOptions::default());
         let (back_info, back) = read_all(&path).unwrap();
-        let names: Vec<_> = back_info.schema.dims.iter().map(|d| d.name.clone()).collect();
-        assert_eq!(names, info.schema.dims.iter().map(|d| d.name.clone()).collect::<Vec<_>>());
+        let names: Vec<_> = back_info
+            .schema
+            .dims
+            .iter()
+            .map(|d| d.name.clone())
+            .collect();
+        assert_eq!(
+            names,
+            info.schema
+                .dims
+                .iter()
+                .map(|d| d.name.clone())
+                .collect::<Vec<_>>()
+        );
         assert!(back.xyz == chunk.xyz, "{ext}: coordinates differ");
-        let (Attributes::Columns(a), Attributes::Columns(b)) = (&back.attributes, &chunk.attributes) else { panic!() };
+        let (Attributes::Columns(a), Attributes::Columns(b)) =
+            (&back.attributes, &chunk.attributes)
+        else {
+            panic!()
+        };
         for (ca, cb) in a.iter().zip(b) {
             for (x, y) in ca.iter().zip(cb) {
                 assert!(x == y || (*x as f32) == (*y as f32), "{x} vs {y}");
@@ -270,7 +367,10 @@ fn xyz_reads_plain_comma_and_commented_text() {
     std::fs::write(&p, "# a comment\n1 2 3\n\n4,5,6 # trailing\n  7\t8 9\n").unwrap();
     let (info, all) = read_all(&p).unwrap();
     assert!(info.schema.dims.is_empty());
-    assert_eq!(all.xyz, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]]);
+    assert_eq!(
+        all.xyz,
+        vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]]
+    );
     let p = tmp.path().join("b.csv");
     std::fs::write(&p, "X,Y,Z,intensity\n1,2,3,4\n").unwrap();
     let (info, all) = read_all(&p).unwrap();
@@ -279,7 +379,14 @@ fn xyz_reads_plain_comma_and_commented_text() {
     let p = tmp.path().join("c.xyz");
     std::fs::write(&p, "1 2 3 0.5 7\n").unwrap();
     let (info, _) = read_all(&p).unwrap();
-    assert_eq!(info.schema.dims.iter().map(|d| d.name.as_str()).collect::<Vec<_>>(), ["field4", "field5"]);
+    assert_eq!(
+        info.schema
+            .dims
+            .iter()
+            .map(|d| d.name.as_str())
+            .collect::<Vec<_>>(),
+        ["field4", "field5"]
+    );
 }
 
 #[test]
@@ -294,11 +401,23 @@ fn ply_to_las_maps_known_names_and_keeps_the_rest_as_extra_bytes() {
     let header = back_info.las_header.as_ref().unwrap();
     assert_eq!(header.point_format().to_u8().unwrap(), 0);
     // `red` alone is not a colour; every generated attribute is an extra-bytes dimension with its own type.
-    let names: Vec<_> = back_info.schema.dims.iter().map(|d| (d.name.as_str(), d.ty)).collect();
+    let names: Vec<_> = back_info
+        .schema
+        .dims
+        .iter()
+        .map(|d| (d.name.as_str(), d.ty))
+        .collect();
     for d in &info.schema.dims {
-        assert!(names.contains(&(d.name.as_str(), d.ty)), "{} missing from {names:?}", d.name);
+        assert!(
+            names.contains(&(d.name.as_str(), d.ty)),
+            "{} missing from {names:?}",
+            d.name
+        );
     }
-    let (Attributes::Columns(a), Attributes::Columns(b)) = (&back.attributes, &chunk.attributes) else { panic!() };
+    let (Attributes::Columns(a), Attributes::Columns(b)) = (&back.attributes, &chunk.attributes)
+    else {
+        panic!()
+    };
     for (k, d) in info.schema.dims.iter().enumerate() {
         let j = back_info.schema.find(&d.name).unwrap();
         assert!(a[j] == b[k], "{} differs", d.name);
@@ -316,17 +435,34 @@ fn synthetic_scan_round_trips_through_every_format() {
     let src = tmp.path().join("scan.laz");
     synthetic::write_scan(&src, 5000, 1);
     let (info0, all0) = read_all(&src).unwrap();
-    let Attributes::Columns(c0) = &all0.attributes else { panic!() };
+    let Attributes::Columns(c0) = &all0.attributes else {
+        panic!()
+    };
     for ext in ["ply", "xyz", "csv"] {
         let mid = tmp.path().join(format!("scan.{ext}"));
         convert(&src, &mid);
         let back = tmp.path().join(format!("scan.{ext}.las"));
         convert(&mid, &back);
         let (info2, all2) = read_all(&back).unwrap();
-        assert_eq!(info2.las_header.as_ref().unwrap().point_format().to_u8().unwrap(), 3, "{ext}");
-        let Attributes::Columns(c2) = &all2.attributes else { panic!() };
+        assert_eq!(
+            info2
+                .las_header
+                .as_ref()
+                .unwrap()
+                .point_format()
+                .to_u8()
+                .unwrap(),
+            3,
+            "{ext}"
+        );
+        let Attributes::Columns(c2) = &all2.attributes else {
+            panic!()
+        };
         for (k, d) in info0.schema.dims.iter().enumerate() {
-            let j = info2.schema.find(&d.name).unwrap_or_else(|| panic!("{ext}: {} lost", d.name));
+            let j = info2
+                .schema
+                .find(&d.name)
+                .unwrap_or_else(|| panic!("{ext}: {} lost", d.name));
             assert!(c0[k] == c2[j], "{ext}: {} differs", d.name);
         }
         for (a, b) in all0.xyz.iter().zip(&all2.xyz) {
@@ -344,7 +480,10 @@ fn open_err(path: &Path) -> Error {
         Ok(_) => panic!("{} read without error", path.display()),
         Err(e) => {
             let msg = e.to_string();
-            assert!(msg.contains(&path.display().to_string()), "error does not name the file: {msg}");
+            assert!(
+                msg.contains(&path.display().to_string()),
+                "error does not name the file: {msg}"
+            );
             e
         }
     }
@@ -367,7 +506,10 @@ fn truncated_and_lying_las_files_are_errors() {
     let liar = tmp.path().join("liar.las");
     std::fs::write(&liar, &lying).unwrap();
     let e = open_err(&liar);
-    assert!(matches!(e, Error::Truncated { .. }) && e.to_string().contains("2000"), "{e}");
+    assert!(
+        matches!(e, Error::Truncated { .. }) && e.to_string().contains("2000"),
+        "{e}"
+    );
     // Cut inside the header.
     let stub = tmp.path().join("stub.las");
     std::fs::write(&stub, &bytes[..50]).unwrap();
@@ -405,33 +547,121 @@ fn corrupted_ply_files_are_errors_with_a_location() {
     };
     let floats = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
     // Binary body shorter than the header says.
-    let e = open_err(&f("short.ply", ply_bytes("", &floats(&[1.0, 2.0, 3.0, 4.0]), "binary_little_endian", 2)));
-    assert!(matches!(e, Error::Truncated { location: Location::Byte(_), .. }), "{e}");
+    let e = open_err(&f(
+        "short.ply",
+        ply_bytes(
+            "",
+            &floats(&[1.0, 2.0, 3.0, 4.0]),
+            "binary_little_endian",
+            2,
+        ),
+    ));
+    assert!(
+        matches!(
+            e,
+            Error::Truncated {
+                location: Location::Byte(_),
+                ..
+            }
+        ),
+        "{e}"
+    );
     // More data than declared.
-    let e = open_err(&f("long.ply", ply_bytes("", &floats(&[1.0; 9]), "binary_little_endian", 2)));
+    let e = open_err(&f(
+        "long.ply",
+        ply_bytes("", &floats(&[1.0; 9]), "binary_little_endian", 2),
+    ));
     assert!(matches!(e, Error::Malformed { .. }), "{e}");
     // NaN coordinate.
-    let e = open_err(&f("nan.ply", ply_bytes("", &floats(&[1.0, f32::NAN, 3.0]), "binary_little_endian", 1)));
+    let e = open_err(&f(
+        "nan.ply",
+        ply_bytes(
+            "",
+            &floats(&[1.0, f32::NAN, 3.0]),
+            "binary_little_endian",
+            1,
+        ),
+    ));
     assert!(matches!(e, Error::NonFinite { index: 0, .. }), "{e}");
     // Unknown type, with its header line.
-    let e = open_err(&f("type.ply", b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float128 x\nend_header\n1\n".to_vec()));
-    assert!(matches!(e, Error::UnknownPlyType { location: Location::Line(4), .. }), "{e}");
+    let e = open_err(&f(
+        "type.ply",
+        b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float128 x\nend_header\n1\n".to_vec(),
+    ));
+    assert!(
+        matches!(
+            e,
+            Error::UnknownPlyType {
+                location: Location::Line(4),
+                ..
+            }
+        ),
+        "{e}"
+    );
     // Ascii rows: too few rows, a bad number, a short row, infinity.
     let e = open_err(&f("rows.ply", ply_bytes("", b"1 2 3\n", "ascii", 2)));
-    assert!(matches!(e, Error::Truncated { location: Location::Line(9), .. }), "{e}");
-    let e = open_err(&f("word.ply", ply_bytes("comment hi\n", b"1 2 3\n1 two 3\n", "ascii", 2)));
-    assert!(matches!(e, Error::Malformed { location: Location::Line(10), .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            Error::Truncated {
+                location: Location::Line(9),
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = open_err(&f(
+        "word.ply",
+        ply_bytes("comment hi\n", b"1 2 3\n1 two 3\n", "ascii", 2),
+    ));
+    assert!(
+        matches!(
+            e,
+            Error::Malformed {
+                location: Location::Line(10),
+                ..
+            }
+        ),
+        "{e}"
+    );
     let e = open_err(&f("row.ply", ply_bytes("", b"1 2\n", "ascii", 1)));
-    assert!(matches!(e, Error::Malformed { location: Location::Line(8), .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            Error::Malformed {
+                location: Location::Line(8),
+                ..
+            }
+        ),
+        "{e}"
+    );
     let e = open_err(&f("inf.ply", ply_bytes("", b"1 inf 3\n", "ascii", 1)));
     assert!(matches!(e, Error::NonFinite { .. }), "{e}");
     // Header problems.
-    let e = open_err(&f("noend.ply", b"ply\nformat ascii 1.0\nelement vertex 1\n".to_vec()));
+    let e = open_err(&f(
+        "noend.ply",
+        b"ply\nformat ascii 1.0\nelement vertex 1\n".to_vec(),
+    ));
     assert!(matches!(e, Error::Truncated { .. }), "{e}");
-    let e = open_err(&f("noxyz.ply", b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n".to_vec()));
+    let e = open_err(&f(
+        "noxyz.ply",
+        b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n".to_vec(),
+    ));
     assert!(matches!(e, Error::Malformed { .. }), "{e}");
-    let e = open_err(&f("fmt.ply", b"ply\nformat binary_middle_endian 1.0\nend_header\n".to_vec()));
-    assert!(matches!(e, Error::Malformed { location: Location::Line(2), .. }), "{e}");
+    let e = open_err(&f(
+        "fmt.ply",
+        b"ply\nformat binary_middle_endian 1.0\nend_header\n".to_vec(),
+    ));
+    assert!(
+        matches!(
+            e,
+            Error::Malformed {
+                location: Location::Line(2),
+                ..
+            }
+        ),
+        "{e}"
+    );
 }
 
 #[test]
@@ -443,13 +673,50 @@ fn corrupted_text_files_are_errors_with_a_line() {
         p
     };
     let e = open_err(&f("nan.xyz", "1 2 3\n4 nan 6\n"));
-    assert!(matches!(e, Error::NonFinite { location: Location::Line(2), index: 1, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            Error::NonFinite {
+                location: Location::Line(2),
+                index: 1,
+                ..
+            }
+        ),
+        "{e}"
+    );
     let e = open_err(&f("cols.xyz", "1 2 3\n4 5\n"));
-    assert!(matches!(e, Error::Malformed { location: Location::Line(2), .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            Error::Malformed {
+                location: Location::Line(2),
+                ..
+            }
+        ),
+        "{e}"
+    );
     let e = open_err(&f("word.xyz", "1 2 3\n4 5 six\n"));
-    assert!(matches!(e, Error::Malformed { location: Location::Line(2), .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            Error::Malformed {
+                location: Location::Line(2),
+                ..
+            }
+        ),
+        "{e}"
+    );
     let e = open_err(&f("two.xyz", "1 2\n"));
-    assert!(matches!(e, Error::Malformed { location: Location::Line(1), .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            Error::Malformed {
+                location: Location::Line(1),
+                ..
+            }
+        ),
+        "{e}"
+    );
     let p = tmp.path().join("bin.xyz");
     std::fs::write(&p, [0xffu8, 0xfe, 0x00, 0x01]).unwrap();
     open_err(&p);
@@ -458,10 +725,23 @@ fn corrupted_text_files_are_errors_with_a_line() {
 // ---------------------------------------------------------------- meshes
 
 const CUBE_V: [[f64; 3]; 8] = [
-    [0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.],
-    [0., 0., 1.], [1., 0., 1.], [1., 1., 1.], [0., 1., 1.],
+    [0., 0., 0.],
+    [1., 0., 0.],
+    [1., 1., 0.],
+    [0., 1., 0.],
+    [0., 0., 1.],
+    [1., 0., 1.],
+    [1., 1., 1.],
+    [0., 1., 1.],
 ];
-const CUBE_Q: [[u32; 4]; 6] = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]];
+const CUBE_Q: [[u32; 4]; 6] = [
+    [0, 3, 2, 1],
+    [4, 5, 6, 7],
+    [0, 1, 5, 4],
+    [1, 2, 6, 5],
+    [2, 3, 7, 6],
+    [3, 0, 4, 7],
+];
 
 fn cube_files(dir: &Path) -> Vec<PathBuf> {
     let mut obj = String::from("# cube\n");
@@ -489,7 +769,10 @@ fn cube_files(dir: &Path) -> Vec<PathBuf> {
             bply.extend_from_slice(&i.to_be_bytes());
         }
     }
-    let tris: Vec<[u32; 3]> = CUBE_Q.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+    let tris: Vec<[u32; 3]> = CUBE_Q
+        .iter()
+        .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+        .collect();
     let mut stl = String::from("solid cube\n");
     let mut bstl = vec![0u8; 80];
     bstl.extend_from_slice(&(tris.len() as u32).to_le_bytes());
@@ -532,7 +815,12 @@ fn every_mesh_format_reads_the_same_cube() {
         let m = Mesh::read(&p).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(m.vertices.len(), 8, "{}", p.display());
         assert_eq!(m.triangles.len(), 12, "{}", p.display());
-        assert!((m.area() - 6.0).abs() < 1e-12, "{}: area {}", p.display(), m.area());
+        assert!(
+            (m.area() - 6.0).abs() < 1e-12,
+            "{}: area {}",
+            p.display(),
+            m.area()
+        );
     }
 }
 
@@ -562,7 +850,11 @@ fn shared_meshes_have_their_documented_sizes() {
         eprintln!("skipping: {} is absent", dir.display());
         return;
     }
-    for (name, nv, nf) in [("stanford-bunny.obj", 35947, 69451), ("fandisk.obj", 6475, 12946), ("bunny_decimated.off", 3485, 6966)] {
+    for (name, nv, nf) in [
+        ("stanford-bunny.obj", 35947, 69451),
+        ("fandisk.obj", 6475, 12946),
+        ("bunny_decimated.off", 3485, 6966),
+    ] {
         let m = Mesh::read(&dir.join(name)).unwrap();
         assert_eq!((m.vertices.len(), m.triangles.len()), (nv, nf), "{name}");
     }
@@ -590,7 +882,11 @@ fn output_appears_only_when_finished() {
         // dropped without finish
     }
     assert!(!path.exists());
-    assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0, "temporary file left behind");
+    assert_eq!(
+        std::fs::read_dir(tmp.path()).unwrap().count(),
+        0,
+        "temporary file left behind"
+    );
     // A sink that was promised 10 points but got 5 refuses to finish.
     let mut half = chunk.clone();
     half.xyz.truncate(5);

@@ -1,5 +1,47 @@
-//! Where points are: neighbour search (k-NN and radius), the fixed-size local patches the networks consume, and
-//! the tiling with halos that lets a file larger than memory stream through bounded-memory stages.
+//! Where points are: neighbour search, the patches the networks consume, and the tiling with halos that lets a
+//! file larger than memory stream through bounded-memory stages.
 //!
-//! This crate knows coordinates and original point indices from `pointclean-io`; it knows nothing about networks
-//! or files' attributes. Its contents arrive with the spatial issue (#3); until then it holds no code.
+//! - [`PointIndex`]: k-NN and radius queries (a `kiddo` k-d tree), results sorted by (distance, index) so they equal
+//!   brute force, batch queries independent of the thread count.
+//! - [`Cloud`]: a tile's (or a small cloud's) points with *exact* `f64` queries over an `f32` tile-local index,
+//!   ties broken by original index; [`Cloud::patches`] cuts PointCleanNet patches into a [`PatchBatch`]
+//!   (`[B, N, 3]` f32), subsampled reproducibly from the global seed and each centre's original index.
+//! - [`RadiusPolicy`]: relative to the diagonal, absolute, or `Auto` from the density.
+//! - [`Tiling`]: an XY or XYZ grid whose tiles have a core (each point in exactly one) and a halo; [`halo_width`]
+//!   states the width that makes results exact on core points.
+//! - [`SpillWriter`] / [`Spill`]: out-of-core binning into zstd-compressed per-tile files; [`Spill::load`] returns a
+//!   tile's core and halo.
+//!
+//! This crate knows coordinates and original indices; it knows nothing of networks or of file attributes. Its
+//! parallel batch calls use scoped threads inside the call; long-lived workers belong to the pipeline.
+//!
+//! ```
+//! use pointclean_spatial::{Cloud, PatchOptions, PatchShape, PatchBatch};
+//! // A 10 × 10 grid of points, 1 apart.
+//! let xyz: Vec<[f64; 3]> = (0..100).map(|i| [(i % 10) as f64, (i / 10) as f64, 0.0]).collect();
+//! let cloud = Cloud::new(xyz, (0..100).collect());
+//! let options = PatchOptions { points: 8, shape: PatchShape::Ball { radius: 1.5 }, seed: 7 };
+//! let mut batch = PatchBatch::default();
+//! cloud.patches(&[55], &options, 1, &mut batch);
+//! assert_eq!(batch.counts, [8]); // 9 points within 1.5, subsampled to 8
+//! assert!(batch.xyz.iter().all(|v| v.abs() <= 1.0)); // centred and scaled by the radius
+//! ```
+#![deny(missing_docs)]
+
+mod cloud;
+mod error;
+mod neighbours;
+mod patch;
+mod radius;
+mod rng;
+mod spill;
+mod tiling;
+
+pub use cloud::{Cloud, Near};
+pub use error::{Error, Result};
+pub use neighbours::{brute, Coord, Neighbour, Neighbourhoods, PointIndex};
+pub use patch::{patch_rng, PatchBatch, PatchOptions, PatchShape, PADDING};
+pub use radius::{auto_radius, RadiusChoice, RadiusPolicy};
+pub use rng::SplitMix64;
+pub use spill::{Spill, SpillWriter, TilePoints};
+pub use tiling::{halo_width, Bounds, GridMode, TileBudget, TileId, Tiling};

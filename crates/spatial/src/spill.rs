@@ -1,0 +1,297 @@
+//! Out-of-core binning: a first streaming pass writes every point (original index, `f64` xyz) into its tile's spill
+//! file under a scratch directory, in zstd-compressed blocks; loading a tile then returns its core and its halo
+//! (from the neighbouring tiles' spills) without the rest of the file ever being in memory.
+//!
+//! Memory while binning is bounded by the block buffers (`buffer_bytes` in all, at least 256 records per tile);
+//! while loading, by the tile being loaded. The scratch directory is removed when the [`Spill`] (or the
+//! [`SpillWriter`], on error) is dropped.
+//!
+//! Spill file: a sequence of blocks `[u32 records][u32 compressed bytes][zstd(records × (u64 index, f64 x, y, z))]`,
+//! little-endian.
+
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use crate::cloud::Cloud;
+use crate::error::{Error, Result};
+use crate::tiling::{TileId, Tiling};
+
+const RECORD: usize = 32;
+const ZSTD_LEVEL: i32 = 1;
+
+/// Bins points into per-tile spill files.
+pub struct SpillWriter {
+    tiling: Tiling,
+    dir: tempfile::TempDir,
+    buffers: Vec<Vec<u8>>,
+    cap_records: usize,
+    counts: Vec<u64>,
+    compressed: Vec<u8>,
+    bytes_raw: u64,
+    bytes_written: u64,
+}
+
+/// The binned points of every tile.
+pub struct Spill {
+    tiling: Tiling,
+    dir: tempfile::TempDir,
+    counts: Vec<u64>,
+    bytes_raw: u64,
+    bytes_written: u64,
+}
+
+/// One tile's points: the core first, then the halo; each part sorted by original index.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TilePoints {
+    /// The tile.
+    pub tile: TileId,
+    /// Original index of every point.
+    pub original: Vec<u64>,
+    /// File coordinates.
+    pub xyz: Vec<[f64; 3]>,
+    /// `original[..core]` are the core points.
+    pub core: usize,
+}
+
+impl TilePoints {
+    /// Number of points, halo included.
+    pub fn len(&self) -> usize {
+        self.original.len()
+    }
+
+    /// True when the tile has no point, core or halo.
+    pub fn is_empty(&self) -> bool {
+        self.original.is_empty()
+    }
+
+    /// An exact-query [`Cloud`] over the tile's points (positions as in `self`).
+    pub fn cloud(&self) -> Cloud {
+        Cloud::new(self.xyz.clone(), self.original.clone())
+    }
+}
+
+fn tile_path(dir: &Path, t: TileId) -> PathBuf {
+    dir.join(format!("tile-{t:08}.zst"))
+}
+
+impl SpillWriter {
+    /// Starts binning into a new scratch directory under `scratch_parent` (the system temp dir when `None`).
+    pub fn new(
+        tiling: Tiling,
+        scratch_parent: Option<&Path>,
+        buffer_bytes: usize,
+    ) -> Result<SpillWriter> {
+        let parent = scratch_parent
+            .map(Path::to_path_buf)
+            .unwrap_or_else(std::env::temp_dir);
+        let dir = tempfile::Builder::new()
+            .prefix("pointclean-spill-")
+            .tempdir_in(&parent)
+            .map_err(|e| Error::Io {
+                path: parent.clone(),
+                source: e,
+            })?;
+        let n = tiling.len();
+        let cap_records = (buffer_bytes / RECORD / n.max(1)).max(256);
+        Ok(SpillWriter {
+            tiling,
+            dir,
+            buffers: vec![Vec::new(); n],
+            cap_records,
+            counts: vec![0; n],
+            compressed: Vec::new(),
+            bytes_raw: 0,
+            bytes_written: 0,
+        })
+    }
+
+    /// Bins one point.
+    pub fn push(&mut self, original: u64, xyz: [f64; 3]) -> Result<()> {
+        let t = self.tiling.tile_of(&xyz);
+        let b = &mut self.buffers[t];
+        if b.capacity() == 0 {
+            b.reserve_exact(self.cap_records * RECORD);
+        }
+        b.extend_from_slice(&original.to_le_bytes());
+        for v in xyz {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        self.counts[t] += 1;
+        if b.len() >= self.cap_records * RECORD {
+            self.flush(t)?;
+        }
+        Ok(())
+    }
+
+    /// Bins a run of points.
+    pub fn extend(&mut self, original: &[u64], xyz: &[[f64; 3]]) -> Result<()> {
+        for (&i, &p) in original.iter().zip(xyz) {
+            self.push(i, p)?;
+        }
+        Ok(())
+    }
+
+    /// Bins every point of a chunk read by `pointclean-io`.
+    pub fn push_chunk(&mut self, chunk: &pointclean_io::PointChunk) -> Result<()> {
+        self.extend(&chunk.index, &chunk.xyz)
+    }
+
+    fn flush(&mut self, t: TileId) -> Result<()> {
+        let raw = std::mem::take(&mut self.buffers[t]);
+        if raw.is_empty() {
+            return Ok(());
+        }
+        let path = tile_path(self.dir.path(), t);
+        let io = |e| Error::Io {
+            path: path.clone(),
+            source: e,
+        };
+        self.compressed.clear();
+        let bound = zstd::zstd_safe::compress_bound(raw.len());
+        self.compressed.resize(bound, 0);
+        let n =
+            zstd::bulk::compress_to_buffer(&raw, &mut self.compressed, ZSTD_LEVEL).map_err(io)?;
+        let mut f = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(io)?;
+        let mut header = [0u8; 8];
+        header[..4].copy_from_slice(&((raw.len() / RECORD) as u32).to_le_bytes());
+        header[4..].copy_from_slice(&(n as u32).to_le_bytes());
+        f.write_all(&header).map_err(io)?;
+        f.write_all(&self.compressed[..n]).map_err(io)?;
+        self.bytes_raw += raw.len() as u64;
+        self.bytes_written += 8 + n as u64;
+        // Keep the allocation for the next block of this tile.
+        let mut raw = raw;
+        raw.clear();
+        self.buffers[t] = raw;
+        Ok(())
+    }
+
+    /// Writes the remaining blocks.
+    pub fn finish(mut self) -> Result<Spill> {
+        for t in 0..self.buffers.len() {
+            self.flush(t)?;
+            self.buffers[t] = Vec::new();
+        }
+        Ok(Spill {
+            tiling: self.tiling,
+            dir: self.dir,
+            counts: self.counts,
+            bytes_raw: self.bytes_raw,
+            bytes_written: self.bytes_written,
+        })
+    }
+}
+
+impl Spill {
+    /// The tiling the points were binned by.
+    pub fn tiling(&self) -> &Tiling {
+        &self.tiling
+    }
+
+    /// Core points of each tile.
+    pub fn core_counts(&self) -> &[u64] {
+        &self.counts
+    }
+
+    /// Bytes of records binned, and bytes on disk after compression.
+    pub fn bytes(&self) -> (u64, u64) {
+        (self.bytes_raw, self.bytes_written)
+    }
+
+    /// The scratch directory (removed when the spill is dropped).
+    pub fn dir(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// Decodes every record of tile `t`'s spill into `f` (in binning order).
+    fn scan(&self, t: TileId, mut f: impl FnMut(u64, [f64; 3])) -> Result<()> {
+        if self.counts[t] == 0 {
+            return Ok(());
+        }
+        let path = tile_path(self.dir.path(), t);
+        let file = File::open(&path).map_err(|e| Error::Io {
+            path: path.clone(),
+            source: e,
+        })?;
+        // SAFETY: the spill file is private to this process (its scratch directory) and no longer written.
+        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::Io {
+            path: path.clone(),
+            source: e,
+        })?;
+        let corrupt = |offset: usize, message: &str| Error::Corrupt {
+            path: path.clone(),
+            offset: offset as u64,
+            message: message.into(),
+        };
+        let mut pos = 0usize;
+        let mut raw = Vec::new();
+        let mut seen = 0u64;
+        while pos < map.len() {
+            let head = map
+                .get(pos..pos + 8)
+                .ok_or_else(|| corrupt(pos, "block header cut short"))?;
+            let records = u32::from_le_bytes(head[..4].try_into().expect("4 bytes")) as usize;
+            let len = u32::from_le_bytes(head[4..].try_into().expect("4 bytes")) as usize;
+            let body = map
+                .get(pos + 8..pos + 8 + len)
+                .ok_or_else(|| corrupt(pos, "block cut short"))?;
+            raw.resize(records * RECORD, 0);
+            let n = zstd::bulk::decompress_to_buffer(body, &mut raw[..])
+                .map_err(|e| corrupt(pos, &e.to_string()))?;
+            if n != records * RECORD {
+                return Err(corrupt(pos, "block holds the wrong number of records"));
+            }
+            for r in raw.chunks_exact(RECORD) {
+                let v = |o: usize| f64::from_le_bytes(r[o..o + 8].try_into().expect("8 bytes"));
+                f(
+                    u64::from_le_bytes(r[..8].try_into().expect("8 bytes")),
+                    [v(8), v(16), v(24)],
+                );
+            }
+            seen += records as u64;
+            pos += 8 + len;
+        }
+        if seen != self.counts[t] {
+            return Err(corrupt(
+                pos,
+                &format!("{seen} records, {} were binned", self.counts[t]),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Tile `t`'s core points (original index order).
+    pub fn load_core(&self, t: TileId) -> Result<TilePoints> {
+        let mut pts: Vec<(u64, [f64; 3])> = Vec::with_capacity(self.counts[t] as usize);
+        self.scan(t, |i, p| pts.push((i, p)))?;
+        pts.sort_unstable_by_key(|p| p.0);
+        Ok(TilePoints {
+            tile: t,
+            core: pts.len(),
+            original: pts.iter().map(|p| p.0).collect(),
+            xyz: pts.iter().map(|p| p.1).collect(),
+        })
+    }
+
+    /// Tile `t`'s core and halo: every point within the tiling's halo width of the core.
+    pub fn load(&self, t: TileId) -> Result<TilePoints> {
+        let mut tile = self.load_core(t)?;
+        let mut halo: Vec<(u64, [f64; 3])> = Vec::new();
+        for n in self.tiling.neighbours(t) {
+            self.scan(n, |i, p| {
+                if self.tiling.in_halo(t, &p) {
+                    halo.push((i, p));
+                }
+            })?;
+        }
+        halo.sort_unstable_by_key(|p| p.0);
+        tile.original.extend(halo.iter().map(|p| p.0));
+        tile.xyz.extend(halo.iter().map(|p| p.1));
+        Ok(tile)
+    }
+}

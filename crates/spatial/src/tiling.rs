@@ -102,7 +102,7 @@ impl Tiling {
         if !(extent.min.iter().chain(&extent.max).all(|v| v.is_finite())) {
             return Err(Error::Tiling(format!("non-finite extent {extent:?}")));
         }
-        if !(tile_size > 0.0 && tile_size.is_finite()) || !(halo >= 0.0 && halo.is_finite()) {
+        if !(tile_size > 0.0 && tile_size.is_finite() && halo >= 0.0 && halo.is_finite()) {
             return Err(Error::Tiling(format!(
                 "tile size {tile_size} and halo {halo} must be positive and finite"
             )));

@@ -32,11 +32,7 @@ fn read_ours(path: &Path) -> u64 {
     let mut c = PointChunk::default();
     let mut n = 0u64;
     let mut sum = 0.0;
-    while s
-        .read_chunk(pointclean_io::DEFAULT_CHUNK_POINTS, &mut c)
-        .unwrap()
-        > 0
-    {
+    while s.read_chunk(pointclean_io::DEFAULT_CHUNK_POINTS, &mut c).unwrap() > 0 {
         n += c.len() as u64;
         sum += c.xyz[c.len() - 1][0];
     }
@@ -68,9 +64,7 @@ fn read_las_crate_points(path: &Path) -> u64 {
     let mut n = 0u64;
     let mut sum = 0.0;
     loop {
-        let data = r
-            .read_points(pointclean_io::DEFAULT_CHUNK_POINTS as u64)
-            .unwrap();
+        let data = r.read_points(pointclean_io::DEFAULT_CHUNK_POINTS as u64).unwrap();
         if data.is_empty() {
             break;
         }
@@ -87,11 +81,7 @@ fn convert(from: &Path, to: &Path) -> u64 {
     let mut s = open(from).unwrap();
     let mut sink = create(to, s.info(), &SinkOptions::default()).unwrap();
     let mut c = PointChunk::default();
-    while s
-        .read_chunk(pointclean_io::DEFAULT_CHUNK_POINTS, &mut c)
-        .unwrap()
-        > 0
-    {
+    while s.read_chunk(pointclean_io::DEFAULT_CHUNK_POINTS, &mut c).unwrap() > 0 {
         sink.write_chunk(&c).unwrap();
     }
     sink.finish().unwrap()

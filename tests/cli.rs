@@ -39,15 +39,7 @@ fn the_shipped_sample_is_reproduced_by_its_generator() {
     let tmp = tempfile::tempdir().unwrap();
     let fresh = tmp.path().join("sample.laz");
     let status = Command::new(env!("CARGO"))
-        .args([
-            "run",
-            "-q",
-            "-p",
-            "pointclean-io",
-            "--example",
-            "make_sample",
-            "--",
-        ])
+        .args(["run", "-q", "-p", "pointclean-io", "--example", "make_sample", "--"])
         .arg(&fresh)
         .current_dir(repo())
         .status()
@@ -125,10 +117,7 @@ fn convert_round_trips_and_reports() {
         let (_, all) = pointclean_read(p);
         all
     };
-    assert!(
-        records(&src) == records(&back),
-        "LAS→LAZ→LAS changed a record"
-    );
+    assert!(records(&src) == records(&back), "LAS→LAZ→LAS changed a record");
     assert!(std::fs::metadata(&laz).unwrap().len() < std::fs::metadata(&src).unwrap().len());
 }
 

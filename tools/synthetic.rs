@@ -38,8 +38,7 @@ pub fn scan_points(n: usize, seed: u64) -> Vec<las::Point> {
             let x = rng.uniform() * side;
             let y = rng.uniform() * side;
             let ground = 100.0 + 2.0 * (x * 0.05).sin() + 1.5 * (y * 0.07).cos();
-            let in_building =
-                (x - side * 0.5).abs() < side * 0.1 && (y - side * 0.5).abs() < side * 0.15;
+            let in_building = (x - side * 0.5).abs() < side * 0.1 && (y - side * 0.5).abs() < side * 0.15;
             let z = if in_building { ground + 8.0 } else { ground } + (rng.uniform() - 0.5) * 0.05;
             let class = if in_building { 6 } else { 2 };
             let shade = ((z - 95.0) * 4000.0).clamp(0.0, 65535.0) as u16;
@@ -70,10 +69,7 @@ pub fn write_scan(path: &Path, n: usize, seed: u64) {
     let mut builder = las::Builder::from((1, 2));
     builder.point_format = las::point::Format::new(3).expect("format 3");
     builder.point_format.is_compressed = path.extension().is_some_and(|e| e == "laz");
-    let t = |offset| las::Transform {
-        scale: 0.01,
-        offset,
-    };
+    let t = |offset| las::Transform { scale: 0.01, offset };
     builder.transforms = las::Vector {
         x: t(500_000.0),
         y: t(4_100_000.0),

@@ -164,11 +164,7 @@ fn report(
         r.coordinates = "int32 (scaled)".into();
         let mut crs = Crs::default();
         if let Some(wkt) = h.get_wkt_crs_bytes() {
-            crs.wkt = Some(
-                String::from_utf8_lossy(wkt)
-                    .trim_end_matches('\0')
-                    .to_string(),
-            );
+            crs.wkt = Some(String::from_utf8_lossy(wkt).trim_end_matches('\0').to_string());
         }
         if let Ok(Some(geo)) = h.get_geotiff_crs() {
             crs.epsg_horizontal = geo
@@ -195,10 +191,7 @@ fn report(
     }
     if let Some(p) = &info.ply {
         r.encoding = Some(format!("{:?}", p.encoding));
-        r.other_elements = p
-            .dropped_elements()
-            .map(|e| (e.name.clone(), e.count))
-            .collect();
+        r.other_elements = p.dropped_elements().map(|e| (e.name.clone(), e.count)).collect();
     }
     r
 }
@@ -224,21 +217,14 @@ fn print_text(r: &Report) {
         // LAS coordinates are shown to their scale's precision; floats as stored.
         let show = |v: &[f64; 3]| match r.scale {
             Some(s) => (0..3)
-                .map(|k| {
-                    format!(
-                        "{:.*}",
-                        (-s[k].log10()).ceil().clamp(0.0, 12.0) as usize,
-                        v[k]
-                    )
-                })
+                .map(|k| format!("{:.*}", (-s[k].log10()).ceil().clamp(0.0, 12.0) as usize, v[k]))
                 .collect::<Vec<_>>()
                 .join(" "),
             None => format!("{} {} {}", v[0], v[1], v[2]),
         };
         println!("  bbox min:    {}", show(&lo));
         println!("  bbox max:    {}", show(&hi));
-        let d =
-            ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
+        let d = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
         println!("  diagonal:    {d}");
     }
     if let (Some(s), Some(o)) = (r.scale, r.offset) {
@@ -250,27 +236,18 @@ fn print_text(r: &Report) {
             if let Some(e) = c.epsg_horizontal {
                 println!(
                     "  crs:         EPSG:{e}{}",
-                    c.epsg_vertical
-                        .map(|v| format!(" + EPSG:{v}"))
-                        .unwrap_or_default()
+                    c.epsg_vertical.map(|v| format!(" + EPSG:{v}")).unwrap_or_default()
                 );
             }
             if let Some(w) = &c.wkt {
                 let short: String = w.chars().take(100).collect();
-                println!(
-                    "  crs wkt:     {short}{}",
-                    if w.len() > 100 { "..." } else { "" }
-                );
+                println!("  crs wkt:     {short}{}", if w.len() > 100 { "..." } else { "" });
             }
         }
         None => println!("  crs:         none"),
     }
     println!("  coordinates: {}", r.coordinates);
-    let attrs: Vec<String> = r
-        .attributes
-        .iter()
-        .map(|a| format!("{} ({})", a.name, a.ty))
-        .collect();
+    let attrs: Vec<String> = r.attributes.iter().map(|a| format!("{} ({})", a.name, a.ty)).collect();
     println!(
         "  attributes:  {}",
         if attrs.is_empty() {

@@ -67,16 +67,13 @@ impl Format {
                 f => Ok(f),
             };
         }
-        if !head.is_empty()
-            && head
-                .iter()
-                .all(|&b| b.is_ascii_graphic() || b.is_ascii_whitespace())
-        {
+        if !head.is_empty() && head.iter().all(|&b| b.is_ascii_graphic() || b.is_ascii_whitespace()) {
             return Ok(Format::Xyz);
         }
         Err(Error::UnknownFormat {
             path: path.to_path_buf(),
-            reason: "neither the extension nor the first bytes name a supported format (las, laz, ply, xyz, csv)".into(),
+            reason: "neither the extension nor the first bytes name a supported format (las, laz, ply, xyz, csv)"
+                .into(),
         })
     }
 }

@@ -38,8 +38,7 @@ impl LasSource {
     pub fn open(path: &Path) -> Result<LasSource> {
         let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
         let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
-        let raw = las::raw::Header::read_from(&mut file)
-            .map_err(|e| las_err(path, Location::Byte(0), e))?;
+        let raw = las::raw::Header::read_from(&mut file).map_err(|e| las_err(path, Location::Byte(0), e))?;
         let compressed = raw.point_data_record_format & 0xC0 != 0;
         if !compressed && raw.offset_to_end_of_points() > file_len {
             let record_len = u64::from(raw.point_data_record_length).max(1);
@@ -49,8 +48,7 @@ impl LasSource {
                 Location::Byte(file_len),
                 format!(
                     "header declares {} points of {} bytes from byte {}, the file holds {}",
-                    (raw.offset_to_end_of_points() - u64::from(raw.offset_to_point_data))
-                        / record_len,
+                    (raw.offset_to_end_of_points() - u64::from(raw.offset_to_point_data)) / record_len,
                     raw.point_data_record_length,
                     raw.offset_to_point_data,
                     held
@@ -100,9 +98,7 @@ impl PointSource for LasSource {
         let want = (max_points as u64).min(self.total - self.next);
         let mut data = match std::mem::take(&mut chunk.attributes) {
             Attributes::Las(pd) => pd,
-            _ => PointDataBuilder::new()
-                .for_header(self.reader.header())
-                .build(),
+            _ => PointDataBuilder::new().for_header(self.reader.header()).build(),
         };
         chunk.index.clear();
         chunk.xyz.clear();
@@ -125,21 +121,15 @@ impl PointSource for LasSource {
         let mut got = 0u64;
         while got < want {
             let n = piece.min(want - got);
-            let read = self
-                .reader
-                .fill_points(n, &mut self.scratch)
-                .map_err(|e| match e {
-                    las::Error::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
-                        truncated(self.next + got)
-                    }
-                    e => las_err(&self.info.path, Location::Point(self.next + got), e),
-                })?;
+            let read = self.reader.fill_points(n, &mut self.scratch).map_err(|e| match e {
+                las::Error::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => truncated(self.next + got),
+                e => las_err(&self.info.path, Location::Point(self.next + got), e),
+            })?;
             if read < n {
                 return Err(truncated(self.next + got + read));
             }
             let at = got as usize * record_len;
-            bytes[at..at + self.scratch.raw_bytes().len()]
-                .copy_from_slice(self.scratch.raw_bytes());
+            bytes[at..at + self.scratch.raw_bytes().len()].copy_from_slice(self.scratch.raw_bytes());
             decode_xyz(&self.scratch, &mut chunk.xyz);
             got += read;
         }
@@ -167,10 +157,7 @@ fn decode_xyz(data: &PointData, out: &mut Vec<[f64; 3]>) {
     let start = out.len();
     out.resize(start + data.len(), [0.0; 3]);
     let int = |b: &[u8]| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64;
-    for (p, rec) in out[start..]
-        .iter_mut()
-        .zip(data.raw_bytes().chunks_exact(rl))
-    {
+    for (p, rec) in out[start..].iter_mut().zip(data.raw_bytes().chunks_exact(rl)) {
         *p = [
             int(&rec[0..4]) * sx + ox,
             int(&rec[4..8]) * sy + oy,
@@ -226,9 +213,7 @@ pub(crate) fn extra_dims(header: &Header) -> Vec<ExtraDim> {
             let data_type = d[2];
             let name_bytes = &d[4..36];
             let end = name_bytes.iter().position(|&b| b == 0).unwrap_or(32);
-            let name = String::from_utf8_lossy(&name_bytes[..end])
-                .trim()
-                .to_string();
+            let name = String::from_utf8_lossy(&name_bytes[..end]).trim().to_string();
             let kinds: Vec<ExtraKind> = match data_type {
                 0 => vec![ExtraKind::Scalar(ScalarType::U8); d[3] as usize],
                 1..=10 => vec![scalar_kind(data_type)],
@@ -330,20 +315,12 @@ pub(crate) fn las_dimensions(format: &PointFormat, extra: &[ExtraDim]) -> Vec<Di
         d.push(Dimension::new("return_point_waveform_location", F32));
         d.extend(["x_t", "y_t", "z_t"].map(|c| Dimension::new(c, F32)));
     }
-    d.extend(
-        extra
-            .iter()
-            .map(|e| Dimension::new(e.name.clone(), e.kind.ty())),
-    );
+    d.extend(extra.iter().map(|e| Dimension::new(e.name.clone(), e.kind.ty())));
     d
 }
 
 /// Decodes LAS records into one column per dimension of [`las_dimensions`] (for writing to another format).
-pub(crate) fn records_to_columns(
-    path: &Path,
-    data: &PointData,
-    extra: &[ExtraDim],
-) -> Result<Vec<Vec<f64>>> {
+pub(crate) fn records_to_columns(path: &Path, data: &PointData, extra: &[ExtraDim]) -> Result<Vec<Vec<f64>>> {
     let format = *data.format();
     let ndims = las_dimensions(&format, extra).len();
     let mut cols = vec![Vec::with_capacity(data.len()); ndims];
@@ -505,8 +482,7 @@ impl ColumnMap {
     }
 
     fn choose_format(&self) -> PointFormat {
-        let extended =
-            self.overlap.is_some() || self.scanner_channel.is_some() || self.nir.is_some();
+        let extended = self.overlap.is_some() || self.scanner_channel.is_some() || self.nir.is_some();
         let gps = self.gps_time.is_some() || extended || self.waveform.is_some();
         let n = match (
             extended,
@@ -558,8 +534,8 @@ impl ColumnMap {
         let get = |c: Option<usize>| c.map_or(0.0, |c| cols[c][i]);
         let flag = |c: Option<usize>| get(c) != 0.0;
         let class = get(self.classification);
-        let classification = Classification::new(class as u8)
-            .map_err(|e| las_err(path, Location::Point(i as u64), e))?;
+        let classification =
+            Classification::new(class as u8).map_err(|e| las_err(path, Location::Point(i as u64), e))?;
         let mut extra_bytes = Vec::new();
         for &(c, ty) in &self.extra {
             ty.encode(cols[c][i], false, &mut extra_bytes);
@@ -661,9 +637,7 @@ impl LasSink {
                 builder.point_format.is_compressed = compress;
                 // The las crate adds its own laszip VLR when compressing; drop the source's.
                 builder.vlrs.retain(|v| !las::laz::is_laszip_vlr(v));
-                header = builder
-                    .into_header()
-                    .map_err(|e| las_err(path, Location::Byte(0), e))?;
+                header = builder.into_header().map_err(|e| las_err(path, Location::Byte(0), e))?;
                 let writer = open_writer(&output, path, header)?;
                 SinkState::Open {
                     writer,
@@ -698,10 +672,7 @@ impl LasSink {
         let mut format = map.format;
         format.is_compressed = self.compress;
         let (lo, hi) = bounds(&chunk.xyz);
-        let extent = (0..3)
-            .map(|k| hi[k] - lo[k])
-            .fold(0.0f64, f64::max)
-            .max(1e-3);
+        let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f64, f64::max).max(1e-3);
         let scale = options
             .scale
             .unwrap_or_else(|| 10f64.powi(extent.log10().ceil() as i32 - 8));
@@ -743,11 +714,7 @@ impl LasSink {
     }
 }
 
-fn open_writer(
-    output: &Output,
-    path: &Path,
-    header: Header,
-) -> Result<Box<las::Writer<BufWriter<File>>>> {
+fn open_writer(output: &Output, path: &Path, header: Header) -> Result<Box<las::Writer<BufWriter<File>>>> {
     let file = output.file()?;
     las::Writer::new(BufWriter::with_capacity(1 << 20, file), header)
         .map(Box::new)
@@ -814,18 +781,14 @@ impl PointSink for LasSink {
             self.open_for_columns(&dummy)?;
         }
         match std::mem::replace(&mut self.state, SinkState::Done) {
-            SinkState::Open {
-                mut writer, output, ..
-            } => {
+            SinkState::Open { mut writer, output, .. } => {
                 writer
                     .close()
                     .map_err(|e| las_err(&self.path, Location::Point(self.written), e))?;
                 let inner = writer
                     .into_inner()
                     .map_err(|e| las_err(&self.path, Location::Point(self.written), e))?;
-                inner
-                    .into_inner()
-                    .map_err(|e| Error::io(&self.path, e.into_error()))?;
+                inner.into_inner().map_err(|e| Error::io(&self.path, e.into_error()))?;
                 output.commit()?;
                 Ok(self.written)
             }

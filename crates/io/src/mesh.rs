@@ -92,13 +92,8 @@ pub fn triangle_area(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> f64 {
 }
 
 fn text<'a>(path: &Path, bytes: &'a [u8]) -> Result<&'a str> {
-    std::str::from_utf8(bytes).map_err(|e| {
-        Error::malformed(
-            path,
-            Location::Byte(e.valid_up_to() as u64),
-            "not UTF-8 text",
-        )
-    })
+    std::str::from_utf8(bytes)
+        .map_err(|e| Error::malformed(path, Location::Byte(e.valid_up_to() as u64), "not UTF-8 text"))
 }
 
 fn number(path: &Path, line: u64, w: &str) -> Result<f64> {
@@ -119,13 +114,7 @@ fn finite(path: &Path, location: Location, index: usize, v: [f64; 3]) -> Result<
 }
 
 /// Splits a polygon into a triangle fan, checking every index.
-fn push_polygon(
-    path: &Path,
-    location: Location,
-    poly: &[i64],
-    nv: usize,
-    out: &mut Vec<[u32; 3]>,
-) -> Result<()> {
+fn push_polygon(path: &Path, location: Location, poly: &[i64], nv: usize, out: &mut Vec<[u32; 3]>) -> Result<()> {
     if poly.len() < 3 {
         return Err(Error::malformed(
             path,
@@ -161,11 +150,7 @@ fn parse_obj(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                 let mut v = [0f64; 3];
                 for c in &mut v {
                     let w = words.next().ok_or_else(|| {
-                        Error::malformed(
-                            path,
-                            Location::Line(line),
-                            "vertex with fewer than 3 coordinates",
-                        )
+                        Error::malformed(path, Location::Line(line), "vertex with fewer than 3 coordinates")
                     })?;
                     *c = number(path, line, w)?;
                 }
@@ -176,23 +161,13 @@ fn parse_obj(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                 let mut poly = Vec::new();
                 for w in words {
                     let first = w.split('/').next().unwrap_or("");
-                    let idx: i64 = first.parse().map_err(|_| {
-                        Error::malformed(
-                            path,
-                            Location::Line(line),
-                            format!("bad face index '{w}'"),
-                        )
-                    })?;
+                    let idx: i64 = first
+                        .parse()
+                        .map_err(|_| Error::malformed(path, Location::Line(line), format!("bad face index '{w}'")))?;
                     // OBJ indices are 1-based; negative ones count back from the latest vertex.
                     let nv = mesh.vertices.len() as i64;
                     poly.push(match idx {
-                        0 => {
-                            return Err(Error::malformed(
-                                path,
-                                Location::Line(line),
-                                "face index 0",
-                            ))
-                        }
+                        0 => return Err(Error::malformed(path, Location::Line(line), "face index 0")),
                         i if i > 0 => i - 1,
                         i => nv + i,
                     });
@@ -234,29 +209,16 @@ fn parse_off(path: &Path, bytes: &[u8]) -> Result<Mesh> {
     let colour_vertices = match magic {
         "OFF" => false,
         "COFF" | "NOFF" | "CNOFF" | "STOFF" => {
-            return Err(Error::unsupported(
-                path,
-                format!("{magic} variant (only plain OFF)"),
-            ));
+            return Err(Error::unsupported(path, format!("{magic} variant (only plain OFF)")));
         }
-        _ => {
-            return Err(Error::malformed(
-                path,
-                Location::Line(l),
-                "does not start with 'OFF'",
-            ))
-        }
+        _ => return Err(Error::malformed(path, Location::Line(l), "does not start with 'OFF'")),
     };
     let _ = colour_vertices;
     let mut count = |what: &str| -> Result<(u64, usize)> {
         let (l, w) = t.next().ok_or_else(|| eof(what))?;
-        w.parse::<usize>().map(|n| (l, n)).map_err(|_| {
-            Error::malformed(
-                path,
-                Location::Line(l),
-                format!("{what} '{w}' is not a count"),
-            )
-        })
+        w.parse::<usize>()
+            .map(|n| (l, n))
+            .map_err(|_| Error::malformed(path, Location::Line(l), format!("{what} '{w}' is not a count")))
     };
     let (_, nv) = count("vertex count")?;
     let (_, nf) = count("face count")?;
@@ -274,8 +236,7 @@ fn parse_off(path: &Path, bytes: &[u8]) -> Result<Mesh> {
             line = l;
             *c = number(path, l, w)?;
         }
-        mesh.vertices
-            .push(finite(path, Location::Line(line), i, v)?);
+        mesh.vertices.push(finite(path, Location::Line(line), i, v)?);
     }
     let mut poly = Vec::new();
     for _ in 0..nf {
@@ -286,9 +247,10 @@ fn parse_off(path: &Path, bytes: &[u8]) -> Result<Mesh> {
         poly.clear();
         for _ in 0..n {
             let (l2, w) = t.next().ok_or_else(|| eof("a face index"))?;
-            poly.push(w.parse::<i64>().map_err(|_| {
-                Error::malformed(path, Location::Line(l2), format!("face index '{w}'"))
-            })?);
+            poly.push(
+                w.parse::<i64>()
+                    .map_err(|_| Error::malformed(path, Location::Line(l2), format!("face index '{w}'")))?,
+            );
         }
         push_polygon(path, Location::Line(l), &poly, nv, &mut mesh.triangles)?;
         // Per-face colours may follow on the same line; skip the rest of it.
@@ -311,10 +273,8 @@ fn parse_stl(path: &Path, bytes: &[u8]) -> Result<Mesh> {
             let mut tri = [0u32; 3];
             for (k, id) in tri.iter_mut().enumerate() {
                 let o = 12 + 12 * k;
-                let v = [0, 1, 2].map(|c| {
-                    f32::from_le_bytes(rec[o + 4 * c..o + 4 * c + 4].try_into().expect("4 bytes"))
-                        as f64
-                });
+                let v = [0, 1, 2]
+                    .map(|c| f32::from_le_bytes(rec[o + 4 * c..o + 4 * c + 4].try_into().expect("4 bytes")) as f64);
                 let v = finite(path, Location::Byte((84 + 50 * t + o) as u64), t, v)?;
                 *id = dedup.id(v);
             }
@@ -342,11 +302,7 @@ fn parse_stl(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                 let mut v = [0f64; 3];
                 for c in &mut v {
                     let w = words.next().ok_or_else(|| {
-                        Error::malformed(
-                            path,
-                            Location::Line(line),
-                            "vertex with fewer than 3 coordinates",
-                        )
+                        Error::malformed(path, Location::Line(line), "vertex with fewer than 3 coordinates")
                     })?;
                     *c = number(path, line, w)?;
                 }
@@ -375,11 +331,7 @@ fn parse_stl(path: &Path, bytes: &[u8]) -> Result<Mesh> {
         }
     }
     if !corner.is_empty() {
-        return Err(Error::truncated(
-            path,
-            Location::Line(last_line),
-            "an unfinished facet",
-        ));
+        return Err(Error::truncated(path, Location::Line(last_line), "an unfinished facet"));
     }
     Ok(dedup.mesh)
 }
@@ -422,10 +374,7 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
     }
     if header.encoding == PlyEncoding::Ascii {
         let body = text(path, &bytes[header.len as usize..])?;
-        let mut lines = body
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (header.lines + 1 + i as u64, l));
+        let mut lines = body.lines().enumerate().map(|(i, l)| (header.lines + 1 + i as u64, l));
         for e in &header.elements {
             for _ in 0..e.count {
                 let (line, row) = lines.next().ok_or_else(|| {
@@ -437,9 +386,9 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                 })?;
                 let mut words = row.split_ascii_whitespace();
                 let mut next = || -> Result<f64> {
-                    let w = words.next().ok_or_else(|| {
-                        Error::malformed(path, Location::Line(line), "row too short")
-                    })?;
+                    let w = words
+                        .next()
+                        .ok_or_else(|| Error::malformed(path, Location::Line(line), "row too short"))?;
                     number(path, line, w)
                 };
                 let mut v = [0f64; 3];
@@ -460,11 +409,7 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                         PropertyKind::List { .. } => {
                             let n = next()?;
                             if !(0.0..=1e6).contains(&n) || n.fract() != 0.0 {
-                                return Err(Error::malformed(
-                                    path,
-                                    Location::Line(line),
-                                    format!("list length {n}"),
-                                ));
+                                return Err(Error::malformed(path, Location::Line(line), format!("list length {n}")));
                             }
                             for _ in 0..n as usize {
                                 let x = next()?;
@@ -494,16 +439,11 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                     PropertyKind::List { count, .. } => count.size(),
                 })
                 .sum();
-            if e.count > 0
-                && (min_row == 0 || e.count as u128 * min_row as u128 > (bytes.len() - pos) as u128)
-            {
+            if e.count > 0 && (min_row == 0 || e.count as u128 * min_row as u128 > (bytes.len() - pos) as u128) {
                 return Err(Error::truncated(
                     path,
                     Location::Byte(bytes.len() as u64),
-                    format!(
-                        "{} '{}' rows of at least {min_row} bytes do not fit",
-                        e.count, e.name
-                    ),
+                    format!("{} '{}' rows of at least {min_row} bytes do not fit", e.count, e.name),
                 ));
             }
             if e.name != "vertex" && e.name != "face" {
@@ -551,22 +491,14 @@ fn parse_ply(path: &Path, bytes: &[u8]) -> Result<Mesh> {
                             let items = bytes.get(pos..pos + n * item.size()).ok_or_else(short)?;
                             pos += n * item.size();
                             if e.name == "face" && is_index_list(&p.name) {
-                                poly.extend(
-                                    items
-                                        .chunks_exact(item.size())
-                                        .map(|c| item.decode(c, be) as i64),
-                                );
+                                poly.extend(items.chunks_exact(item.size()).map(|c| item.decode(c, be) as i64));
                             }
                         }
                     }
                 }
                 if e.name == "vertex" {
-                    mesh.vertices.push(finite(
-                        path,
-                        Location::Byte(start as u64),
-                        mesh.vertices.len(),
-                        v,
-                    )?);
+                    mesh.vertices
+                        .push(finite(path, Location::Byte(start as u64), mesh.vertices.len(), v)?);
                 } else {
                     faces.push((Location::Byte(start as u64), poly));
                 }

@@ -34,18 +34,12 @@ impl Output {
 
     /// A second handle on the temporary file, for writers that own their file.
     pub(crate) fn file(&self) -> Result<File> {
-        self.temp
-            .as_file()
-            .try_clone()
-            .map_err(|e| Error::io(&self.target, e))
+        self.temp.as_file().try_clone().map_err(|e| Error::io(&self.target, e))
     }
 
     /// Flushes to disk and renames onto the target.
     pub(crate) fn commit(self) -> Result<()> {
-        self.temp
-            .as_file()
-            .sync_all()
-            .map_err(|e| Error::io(&self.target, e))?;
+        self.temp.as_file().sync_all().map_err(|e| Error::io(&self.target, e))?;
         self.temp
             .persist(&self.target)
             .map_err(|e| Error::io(&self.target, e.error))?;

@@ -143,24 +143,17 @@ pub fn read_header(path: &Path, input: &mut dyn BufRead) -> Result<PlyHeader> {
             ));
         }
         let text = std::str::from_utf8(&line)
-            .map_err(|_| {
-                Error::malformed(path, Location::Line(lineno), "header line is not UTF-8")
-            })?
+            .map_err(|_| Error::malformed(path, Location::Line(lineno), "header line is not UTF-8"))?
             .trim_end_matches(['\n', '\r']);
         let mut words = text.split_ascii_whitespace();
         let keyword = words.next().unwrap_or("");
         if lineno == 1 {
             if text.trim() != "ply" {
-                return Err(Error::malformed(
-                    path,
-                    Location::Line(1),
-                    "does not start with 'ply'",
-                ));
+                return Err(Error::malformed(path, Location::Line(1), "does not start with 'ply'"));
             }
             continue;
         }
-        let bad =
-            |msg: &str| Error::malformed(path, Location::Line(lineno), format!("{msg}: '{text}'"));
+        let bad = |msg: &str| Error::malformed(path, Location::Line(lineno), format!("{msg}: '{text}'"));
         match keyword {
             "format" => {
                 encoding = Some(match (words.next(), words.next()) {
@@ -173,13 +166,10 @@ pub fn read_header(path: &Path, input: &mut dyn BufRead) -> Result<PlyHeader> {
             "comment" => comments.push(text.get(8..).unwrap_or("").to_string()),
             "obj_info" => obj_info.push(text.get(9..).unwrap_or("").to_string()),
             "element" => {
-                let (Some(name), Some(count), None) = (words.next(), words.next(), words.next())
-                else {
+                let (Some(name), Some(count), None) = (words.next(), words.next(), words.next()) else {
                     return Err(bad("expected 'element NAME COUNT'"));
                 };
-                let count = count
-                    .parse::<u64>()
-                    .map_err(|_| bad("element count is not a number"))?;
+                let count = count.parse::<u64>().map_err(|_| bad("element count is not a number"))?;
                 elements.push(PlyElement {
                     name: name.to_string(),
                     count,
@@ -225,8 +215,7 @@ pub fn read_header(path: &Path, input: &mut dyn BufRead) -> Result<PlyHeader> {
             _ => return Err(bad("unknown header keyword")),
         }
     }
-    let encoding =
-        encoding.ok_or_else(|| Error::malformed(path, Location::Line(2), "no format line"))?;
+    let encoding = encoding.ok_or_else(|| Error::malformed(path, Location::Line(2), "no format line"))?;
     Ok(PlyHeader {
         encoding,
         elements,
@@ -395,8 +384,7 @@ impl PlySource {
             }
             (PlyEncoding::Ascii, BodyInput::Bytes(bytes)) => {
                 let start = header.len as usize;
-                let mut input: Box<dyn BufRead + Send> =
-                    Box::new(Cursor::new(OwnedSlice { bytes, start }));
+                let mut input: Box<dyn BufRead + Send> = Box::new(Cursor::new(OwnedSlice { bytes, start }));
                 let mut line = header.lines;
                 skip_ascii_rows(path, &mut *input, preceding, &mut line)?;
                 Body::Ascii {
@@ -420,10 +408,7 @@ impl PlySource {
                         "binary PLY on stdin must have the vertex element first",
                     ));
                 }
-                Body::Stream {
-                    input,
-                    buf: Vec::new(),
-                }
+                Body::Stream { input, buf: Vec::new() }
             }
         };
         let info = SourceInfo {
@@ -463,22 +448,13 @@ impl AsRef<[u8]> for OwnedSlice {
     }
 }
 
-fn skip_ascii_rows(
-    path: &Path,
-    input: &mut dyn BufRead,
-    elements: &[PlyElement],
-    line: &mut u64,
-) -> Result<()> {
+fn skip_ascii_rows(path: &Path, input: &mut dyn BufRead, elements: &[PlyElement], line: &mut u64) -> Result<()> {
     let mut buf = Vec::new();
     for e in elements {
         for _ in 0..e.count {
             buf.clear();
             *line += 1;
-            if input
-                .read_until(b'\n', &mut buf)
-                .map_err(|err| Error::io(path, err))?
-                == 0
-            {
+            if input.read_until(b'\n', &mut buf).map_err(|err| Error::io(path, err))? == 0 {
                 return Err(Error::truncated(
                     path,
                     Location::Line(*line),
@@ -491,13 +467,7 @@ fn skip_ascii_rows(
 }
 
 /// Returns the position after `e`'s rows starting at `pos`.
-pub(crate) fn skip_binary_rows(
-    path: &Path,
-    all: &[u8],
-    pos: usize,
-    e: &PlyElement,
-    be: bool,
-) -> Result<usize> {
+pub(crate) fn skip_binary_rows(path: &Path, all: &[u8], pos: usize, e: &PlyElement, be: bool) -> Result<usize> {
     let truncated = |at: usize| {
         Error::truncated(
             path,
@@ -584,9 +554,7 @@ impl PointSource for PlySource {
                 *pos += need;
                 if self.vertex_last && first + n as u64 == self.total {
                     let rest = &all[*pos..];
-                    if rest.len() >= self.layout.record_len.max(1)
-                        && !rest.iter().all(u8::is_ascii_whitespace)
-                    {
+                    if rest.len() >= self.layout.record_len.max(1) && !rest.iter().all(u8::is_ascii_whitespace) {
                         return Err(Error::malformed(
                             &path,
                             Location::Byte(*pos as u64),
@@ -601,8 +569,7 @@ impl PointSource for PlySource {
             }
             Body::Stream { input, buf } => {
                 buf.resize(n * self.layout.record_len, 0);
-                let offset = self.info.ply.as_ref().map_or(0, |h| h.len)
-                    + first * self.layout.record_len as u64;
+                let offset = self.info.ply.as_ref().map_or(0, |h| h.len) + first * self.layout.record_len as u64;
                 if let Err(e) = input.read_exact(buf) {
                     return Err(if e.kind() == std::io::ErrorKind::UnexpectedEof {
                         Error::truncated(
@@ -614,24 +581,14 @@ impl PointSource for PlySource {
                         Error::io(&path, e)
                     });
                 }
-                decode_binary(
-                    &self.layout,
-                    buf,
-                    self.big_endian,
-                    first,
-                    &path,
-                    chunk,
-                    &mut cols,
-                )?;
+                decode_binary(&self.layout, buf, self.big_endian, first, &path, chunk, &mut cols)?;
             }
             Body::Ascii { input, line, buf } => {
                 for i in 0..n {
                     buf.clear();
                     *line += 1;
                     let got = input.read_line(buf).map_err(|e| match e.kind() {
-                        std::io::ErrorKind::InvalidData => {
-                            Error::malformed(&path, Location::Line(*line), "not UTF-8")
-                        }
+                        std::io::ErrorKind::InvalidData => Error::malformed(&path, Location::Line(*line), "not UTF-8"),
                         _ => Error::io(&path, e),
                     })?;
                     if got == 0 {
@@ -645,15 +602,7 @@ impl PointSource for PlySource {
                             ),
                         ));
                     }
-                    parse_ascii_row(
-                        &self.layout,
-                        buf,
-                        *line,
-                        first + i as u64,
-                        &path,
-                        chunk,
-                        &mut cols,
-                    )?;
+                    parse_ascii_row(&self.layout, buf, *line, first + i as u64, &path, chunk, &mut cols)?;
                 }
                 if self.vertex_last && first + n as u64 == self.total {
                     loop {
@@ -666,10 +615,7 @@ impl PointSource for PlySource {
                             return Err(Error::malformed(
                                 &path,
                                 Location::Line(*line),
-                                format!(
-                                    "data after the {} vertices the header declares",
-                                    self.total
-                                ),
+                                format!("data after the {} vertices the header declares", self.total),
                             ));
                         }
                     }
@@ -771,9 +717,9 @@ fn parse_ascii_row(
                 format!("expected {} values, found {k}", layout.ncols),
             )
         })?;
-        *v = w.parse::<f64>().map_err(|_| {
-            Error::malformed(path, Location::Line(line), format!("'{w}' is not a number"))
-        })?;
+        *v = w
+            .parse::<f64>()
+            .map_err(|_| Error::malformed(path, Location::Line(line), format!("'{w}' is not a number")))?;
     }
     if words.next().is_some() {
         return Err(Error::malformed(
@@ -866,11 +812,7 @@ impl WriteSeek for Stdout {
 const COUNT_WIDTH: usize = 20;
 
 impl PlySink {
-    pub(crate) fn create(
-        path: &Path,
-        source: &SourceInfo,
-        encoding: PlyEncoding,
-    ) -> Result<PlySink> {
+    pub(crate) fn create(path: &Path, source: &SourceInfo, encoding: PlyEncoding) -> Result<PlySink> {
         let (out, output): (Box<dyn WriteSeek>, Option<Output>) = if path == Path::new("-") {
             if source.point_count.is_none() {
                 return Err(Error::unsupported(
@@ -879,10 +821,7 @@ impl PlySink {
                 ));
             }
             (
-                Box::new(Stdout(std::io::BufWriter::with_capacity(
-                    1 << 20,
-                    std::io::stdout(),
-                ))),
+                Box::new(Stdout(std::io::BufWriter::with_capacity(1 << 20, std::io::stdout()))),
                 None,
             )
         } else {
@@ -943,9 +882,7 @@ impl PlySink {
             h.push_str(&format!("property {} {}\n", d.ty.ply_name(), d.name));
         }
         h.push_str("end_header\n");
-        self.out
-            .write_all(h.as_bytes())
-            .map_err(|e| Error::io(&self.path, e))
+        self.out.write_all(h.as_bytes()).map_err(|e| Error::io(&self.path, e))
     }
 }
 
@@ -984,9 +921,7 @@ impl PointSink for PlySink {
                 }
             }
         }
-        self.out
-            .write_all(&self.buf)
-            .map_err(|e| Error::io(&self.path, e))?;
+        self.out.write_all(&self.buf).map_err(|e| Error::io(&self.path, e))?;
         self.written += chunk.len() as u64;
         Ok(())
     }
@@ -1002,9 +937,7 @@ impl PointSink for PlySink {
             }
         }
         if let Some((pos, width)) = self.count_field {
-            self.out
-                .seek_to(pos)
-                .map_err(|e| Error::io(&self.path, e))?;
+            self.out.seek_to(pos).map_err(|e| Error::io(&self.path, e))?;
             let field = format!("{:>width$}", self.written);
             self.out
                 .write_all(field.as_bytes())

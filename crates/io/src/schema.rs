@@ -163,10 +163,7 @@ pub struct Dimension {
 impl Dimension {
     /// A dimension called `name` of type `ty`.
     pub fn new(name: impl Into<String>, ty: ScalarType) -> Dimension {
-        Dimension {
-            name: name.into(),
-            ty,
-        }
+        Dimension { name: name.into(), ty }
     }
 }
 

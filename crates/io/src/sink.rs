@@ -35,19 +35,13 @@ pub struct SinkOptions {
 
 /// Creates a sink at `path` (`-` for stdout where the format allows) for points read from `source`: every
 /// attribute of the source that the target format can hold is written.
-pub fn create(
-    path: &Path,
-    source: &SourceInfo,
-    options: &SinkOptions,
-) -> Result<Box<dyn PointSink>> {
+pub fn create(path: &Path, source: &SourceInfo, options: &SinkOptions) -> Result<Box<dyn PointSink>> {
     let format = match options.format.or_else(|| Format::from_extension(path)) {
         Some(f) => f,
         None => {
             return Err(Error::UnknownFormat {
                 path: path.to_path_buf(),
-                reason:
-                    "the output's extension names no format (las, laz, ply, xyz, csv); pass one"
-                        .into(),
+                reason: "the output's extension names no format (las, laz, ply, xyz, csv); pass one".into(),
             })
         }
     };

@@ -79,20 +79,12 @@ pub fn columns<'a>(info: &SourceInfo, chunk: &'a PointChunk) -> Result<Cow<'a, [
         Attributes::Columns(c) => Ok(Cow::Borrowed(c)),
         Attributes::Las(data) => {
             let header = info.las_header.as_ref().ok_or_else(|| {
-                Error::unsupported(
-                    &info.path,
-                    "LAS records in a chunk from a source without a LAS header",
-                )
+                Error::unsupported(&info.path, "LAS records in a chunk from a source without a LAS header")
             })?;
             let extra = crate::las::extra_dims(header);
-            Ok(Cow::Owned(crate::las::records_to_columns(
-                &info.path, data, &extra,
-            )?))
+            Ok(Cow::Owned(crate::las::records_to_columns(&info.path, data, &extra)?))
         }
-        Attributes::None => Ok(Cow::Owned(vec![
-            vec![0.0; chunk.len()];
-            info.schema.dims.len()
-        ])),
+        Attributes::None => Ok(Cow::Owned(vec![vec![0.0; chunk.len()]; info.schema.dims.len()])),
     }
 }
 

@@ -55,17 +55,9 @@ impl XyzSource {
                 break None;
             }
             let trimmed = buf.trim();
-            if let Some(comment) = trimmed
-                .strip_prefix('#')
-                .or_else(|| trimmed.strip_prefix("//"))
-            {
+            if let Some(comment) = trimmed.strip_prefix('#').or_else(|| trimmed.strip_prefix("//")) {
                 let words: Vec<String> = split(comment).map(str::to_string).collect();
-                if words.len() >= 3
-                    && words[..3]
-                        .iter()
-                        .map(|w| w.to_ascii_lowercase())
-                        .eq(["x", "y", "z"])
-                {
+                if words.len() >= 3 && words[..3].iter().map(|w| w.to_ascii_lowercase()).eq(["x", "y", "z"]) {
                     names = Some(words);
                 }
                 continue;
@@ -77,20 +69,14 @@ impl XyzSource {
             }
             if words.iter().any(|w| w.parse::<f64>().is_err()) {
                 if words.len() >= 3
-                    && words[..3]
-                        .iter()
-                        .map(|w| w.to_ascii_lowercase())
-                        .eq(["x", "y", "z"])
+                    && words[..3].iter().map(|w| w.to_ascii_lowercase()).eq(["x", "y", "z"])
                     && names.is_none()
                     && line == 1
                 {
                     names = Some(words.iter().map(|w| w.to_string()).collect());
                     continue;
                 }
-                let bad = words
-                    .iter()
-                    .find(|w| w.parse::<f64>().is_err())
-                    .unwrap_or(&"");
+                let bad = words.iter().find(|w| w.parse::<f64>().is_err()).unwrap_or(&"");
                 return Err(Error::malformed(
                     path,
                     Location::Line(line),
@@ -118,10 +104,7 @@ impl XyzSource {
         };
         let schema = Schema {
             xyz: ScalarType::F64,
-            dims: names
-                .into_iter()
-                .map(|n| Dimension::new(n, ScalarType::F64))
-                .collect(),
+            dims: names.into_iter().map(|n| Dimension::new(n, ScalarType::F64)).collect(),
         };
         let format = if Format::from_extension(path) == Some(Format::Csv) {
             Format::Csv
@@ -147,13 +130,7 @@ impl XyzSource {
         })
     }
 
-    fn parse_row(
-        &self,
-        text: &str,
-        line: u64,
-        chunk: &mut PointChunk,
-        cols: &mut [Vec<f64>],
-    ) -> Result<bool> {
+    fn parse_row(&self, text: &str, line: u64, chunk: &mut PointChunk, cols: &mut [Vec<f64>]) -> Result<bool> {
         let path = &self.info.path;
         let mut n = 0usize;
         let mut xyz = [0f64; 3];
@@ -165,9 +142,9 @@ impl XyzSource {
                     format!("more than {} columns", self.ncols),
                 ));
             }
-            let v = w.parse::<f64>().map_err(|_| {
-                Error::malformed(path, Location::Line(line), format!("'{w}' is not a number"))
-            })?;
+            let v = w
+                .parse::<f64>()
+                .map_err(|_| Error::malformed(path, Location::Line(line), format!("'{w}' is not a number")))?;
             if n < 3 {
                 if !v.is_finite() {
                     return Err(Error::NonFinite {
@@ -203,9 +180,7 @@ impl XyzSource {
 
 fn read_line(path: &Path, input: &mut dyn BufRead, buf: &mut String, line: u64) -> Result<usize> {
     input.read_line(buf).map_err(|e| match e.kind() {
-        std::io::ErrorKind::InvalidData => {
-            Error::malformed(path, Location::Line(line), "not UTF-8 text")
-        }
+        std::io::ErrorKind::InvalidData => Error::malformed(path, Location::Line(line), "not UTF-8 text"),
         _ => Error::io(path, e),
     })
 }
@@ -263,10 +238,7 @@ impl XyzSink {
     pub(crate) fn create(path: &Path, source: &SourceInfo, csv: bool) -> Result<XyzSink> {
         let (out, output): (Box<dyn Write + Send>, Option<Output>) = if path == Path::new("-") {
             (
-                Box::new(std::io::BufWriter::with_capacity(
-                    1 << 20,
-                    std::io::stdout(),
-                )),
+                Box::new(std::io::BufWriter::with_capacity(1 << 20, std::io::stdout())),
                 None,
             )
         } else {
@@ -295,9 +267,7 @@ impl XyzSink {
                 h.push_str(&d.name);
             }
             h.push('\n');
-            sink.out
-                .write_all(h.as_bytes())
-                .map_err(|e| Error::io(path, e))?;
+            sink.out.write_all(h.as_bytes()).map_err(|e| Error::io(path, e))?;
         }
         Ok(sink)
     }

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use pointclean_io::ply::PlyEncoding;
 use pointclean_io::{
-    create, open, read_all, Attributes, Dimension, Error, Format, Location, Mesh, MeshFormat,
-    PointChunk, PointSink, ScalarType, Schema, SinkOptions, SourceInfo,
+    create, open, read_all, Attributes, Dimension, Error, Format, Location, Mesh, MeshFormat, PointChunk, PointSink,
+    ScalarType, Schema, SinkOptions, SourceInfo,
 };
 
 fn shared_las() -> Option<PathBuf> {
@@ -60,8 +60,7 @@ fn assert_bounds_match_data(path: &Path) {
     let scale = [t.x.scale, t.y.scale, t.z.scale];
     for k in 0..3 {
         assert!(
-            (got[0][k] - lo[k]).abs() <= scale[k] * 1.01
-                && (got[1][k] - hi[k]).abs() <= scale[k] * 1.01,
+            (got[0][k] - lo[k]).abs() <= scale[k] * 1.01 && (got[1][k] - hi[k]).abs() <= scale[k] * 1.01,
             "{}: bounds {b:?} vs data {lo:?} {hi:?}",
             path.display()
         );
@@ -97,27 +96,11 @@ fn assert_headers_equal(a: &las::Header, b: &las::Header, what: &str) {
     assert_eq!(a.evlrs(), b.evlrs(), "{what}: evlrs");
     assert_eq!(a.number_of_points(), b.number_of_points(), "{what}: count");
     assert_eq!(a.guid(), b.guid(), "{what}: guid");
-    assert_eq!(
-        a.system_identifier(),
-        b.system_identifier(),
-        "{what}: system id"
-    );
-    assert_eq!(
-        a.generating_software(),
-        b.generating_software(),
-        "{what}: software"
-    );
-    assert_eq!(
-        a.file_source_id(),
-        b.file_source_id(),
-        "{what}: file source id"
-    );
+    assert_eq!(a.system_identifier(), b.system_identifier(), "{what}: system id");
+    assert_eq!(a.generating_software(), b.generating_software(), "{what}: software");
+    assert_eq!(a.file_source_id(), b.file_source_id(), "{what}: file source id");
     assert_eq!(a.date(), b.date(), "{what}: date");
-    assert_eq!(
-        a.gps_time_type(),
-        b.gps_time_type(),
-        "{what}: gps time type"
-    );
+    assert_eq!(a.gps_time_type(), b.gps_time_type(), "{what}: gps time type");
     // Points-by-return are recomputed by the writer from the records (some inputs' headers disagree with their
     // own data, e.g. simple1_4.las), like the bounds.
 }
@@ -170,10 +153,7 @@ fn las_and_laz_round_trips_are_lossless_on_every_shared_file() {
 #[test]
 fn laz_decodes_to_its_las_twin() {
     let Some(dir) = shared_las() else { return };
-    let twins = [
-        ("autzen_trim.las", "autzen_trim.laz"),
-        ("simple.las", "simple.laz"),
-    ];
+    let twins = [("autzen_trim.las", "autzen_trim.laz"), ("simple.las", "simple.laz")];
     for (las_name, laz_name) in twins {
         let (ha, ra) = las_records(&dir.join(las_name), 1 << 20);
         let (hb, rb) = las_records(&dir.join(laz_name), 3333);
@@ -187,12 +167,7 @@ fn laz_decodes_to_its_las_twin() {
 fn las_to_ply_to_las_keeps_every_field() {
     let Some(dir) = shared_las() else { return };
     let tmp = tempfile::tempdir().unwrap();
-    for name in [
-        "simple.las",
-        "test1_4.las",
-        "simple1_4.las",
-        "vegetation_1_3.las",
-    ] {
+    for name in ["simple.las", "test1_4.las", "simple1_4.las", "vegetation_1_3.las"] {
         let src = dir.join(name);
         let ply = tmp.path().join(format!("{name}.ply"));
         convert(&src, &ply);
@@ -200,9 +175,7 @@ fn las_to_ply_to_las_keeps_every_field() {
         let (info1, all1) = read_all(&ply).unwrap();
         assert_eq!(info0.schema.dims, info1.schema.dims, "{name}: attributes");
         assert!(all0.xyz == all1.xyz, "{name}: coordinates");
-        let (Attributes::Columns(c0), Attributes::Columns(c1)) =
-            (&all0.attributes, &all1.attributes)
-        else {
+        let (Attributes::Columns(c0), Attributes::Columns(c1)) = (&all0.attributes, &all1.attributes) else {
             panic!()
         };
         assert!(c0 == c1, "{name}: attribute values");
@@ -304,9 +277,7 @@ fn ply_round_trips_in_all_three_encodings() {
         assert_eq!(back_info.ply.as_ref().unwrap().encoding, enc);
         assert_eq!(back_info.schema, info.schema, "{enc:?}");
         assert!(back.xyz == chunk.xyz, "{enc:?}: coordinates differ");
-        let (Attributes::Columns(a), Attributes::Columns(b)) =
-            (&back.attributes, &chunk.attributes)
-        else {
+        let (Attributes::Columns(a), Attributes::Columns(b)) = (&back.attributes, &chunk.attributes) else {
             panic!()
         };
         assert!(a == b, "{enc:?}: attributes differ");
@@ -332,24 +303,13 @@ fn xyz_round_trip_keeps_extra_columns() {
         let path = tmp.path().join(format!("cloud.{ext}"));
         write(&path, &info, &chunk, &SinkOptions::default());
         let (back_info, back) = read_all(&path).unwrap();
-        let names: Vec<_> = back_info
-            .schema
-            .dims
-            .iter()
-            .map(|d| d.name.clone())
-            .collect();
+        let names: Vec<_> = back_info.schema.dims.iter().map(|d| d.name.clone()).collect();
         assert_eq!(
             names,
-            info.schema
-                .dims
-                .iter()
-                .map(|d| d.name.clone())
-                .collect::<Vec<_>>()
+            info.schema.dims.iter().map(|d| d.name.clone()).collect::<Vec<_>>()
         );
         assert!(back.xyz == chunk.xyz, "{ext}: coordinates differ");
-        let (Attributes::Columns(a), Attributes::Columns(b)) =
-            (&back.attributes, &chunk.attributes)
-        else {
+        let (Attributes::Columns(a), Attributes::Columns(b)) = (&back.attributes, &chunk.attributes) else {
             panic!()
         };
         for (ca, cb) in a.iter().zip(b) {
@@ -367,10 +327,7 @@ fn xyz_reads_plain_comma_and_commented_text() {
     std::fs::write(&p, "# a comment\n1 2 3\n\n4,5,6 # trailing\n  7\t8 9\n").unwrap();
     let (info, all) = read_all(&p).unwrap();
     assert!(info.schema.dims.is_empty());
-    assert_eq!(
-        all.xyz,
-        vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]]
-    );
+    assert_eq!(all.xyz, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]]);
     let p = tmp.path().join("b.csv");
     std::fs::write(&p, "X,Y,Z,intensity\n1,2,3,4\n").unwrap();
     let (info, all) = read_all(&p).unwrap();
@@ -380,11 +337,7 @@ fn xyz_reads_plain_comma_and_commented_text() {
     std::fs::write(&p, "1 2 3 0.5 7\n").unwrap();
     let (info, _) = read_all(&p).unwrap();
     assert_eq!(
-        info.schema
-            .dims
-            .iter()
-            .map(|d| d.name.as_str())
-            .collect::<Vec<_>>(),
+        info.schema.dims.iter().map(|d| d.name.as_str()).collect::<Vec<_>>(),
         ["field4", "field5"]
     );
 }
@@ -401,12 +354,7 @@ fn ply_to_las_maps_known_names_and_keeps_the_rest_as_extra_bytes() {
     let header = back_info.las_header.as_ref().unwrap();
     assert_eq!(header.point_format().to_u8().unwrap(), 0);
     // `red` alone is not a colour; every generated attribute is an extra-bytes dimension with its own type.
-    let names: Vec<_> = back_info
-        .schema
-        .dims
-        .iter()
-        .map(|d| (d.name.as_str(), d.ty))
-        .collect();
+    let names: Vec<_> = back_info.schema.dims.iter().map(|d| (d.name.as_str(), d.ty)).collect();
     for d in &info.schema.dims {
         assert!(
             names.contains(&(d.name.as_str(), d.ty)),
@@ -414,8 +362,7 @@ fn ply_to_las_maps_known_names_and_keeps_the_rest_as_extra_bytes() {
             d.name
         );
     }
-    let (Attributes::Columns(a), Attributes::Columns(b)) = (&back.attributes, &chunk.attributes)
-    else {
+    let (Attributes::Columns(a), Attributes::Columns(b)) = (&back.attributes, &chunk.attributes) else {
         panic!()
     };
     for (k, d) in info.schema.dims.iter().enumerate() {
@@ -445,13 +392,7 @@ fn synthetic_scan_round_trips_through_every_format() {
         convert(&mid, &back);
         let (info2, all2) = read_all(&back).unwrap();
         assert_eq!(
-            info2
-                .las_header
-                .as_ref()
-                .unwrap()
-                .point_format()
-                .to_u8()
-                .unwrap(),
+            info2.las_header.as_ref().unwrap().point_format().to_u8().unwrap(),
             3,
             "{ext}"
         );
@@ -549,12 +490,7 @@ fn corrupted_ply_files_are_errors_with_a_location() {
     // Binary body shorter than the header says.
     let e = open_err(&f(
         "short.ply",
-        ply_bytes(
-            "",
-            &floats(&[1.0, 2.0, 3.0, 4.0]),
-            "binary_little_endian",
-            2,
-        ),
+        ply_bytes("", &floats(&[1.0, 2.0, 3.0, 4.0]), "binary_little_endian", 2),
     ));
     assert!(
         matches!(
@@ -575,12 +511,7 @@ fn corrupted_ply_files_are_errors_with_a_location() {
     // NaN coordinate.
     let e = open_err(&f(
         "nan.ply",
-        ply_bytes(
-            "",
-            &floats(&[1.0, f32::NAN, 3.0]),
-            "binary_little_endian",
-            1,
-        ),
+        ply_bytes("", &floats(&[1.0, f32::NAN, 3.0]), "binary_little_endian", 1),
     ));
     assert!(matches!(e, Error::NonFinite { index: 0, .. }), "{e}");
     // Unknown type, with its header line.
@@ -638,10 +569,7 @@ fn corrupted_ply_files_are_errors_with_a_location() {
     let e = open_err(&f("inf.ply", ply_bytes("", b"1 inf 3\n", "ascii", 1)));
     assert!(matches!(e, Error::NonFinite { .. }), "{e}");
     // Header problems.
-    let e = open_err(&f(
-        "noend.ply",
-        b"ply\nformat ascii 1.0\nelement vertex 1\n".to_vec(),
-    ));
+    let e = open_err(&f("noend.ply", b"ply\nformat ascii 1.0\nelement vertex 1\n".to_vec()));
     assert!(matches!(e, Error::Truncated { .. }), "{e}");
     let e = open_err(&f(
         "noxyz.ply",
@@ -815,12 +743,7 @@ fn every_mesh_format_reads_the_same_cube() {
         let m = Mesh::read(&p).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(m.vertices.len(), 8, "{}", p.display());
         assert_eq!(m.triangles.len(), 12, "{}", p.display());
-        assert!(
-            (m.area() - 6.0).abs() < 1e-12,
-            "{}: area {}",
-            p.display(),
-            m.area()
-        );
+        assert!((m.area() - 6.0).abs() < 1e-12, "{}: area {}", p.display(), m.area());
     }
 }
 

@@ -30,10 +30,7 @@ impl Cloud {
     /// Indexes `xyz` (file coordinates) whose original indices are `original`.
     pub fn new(xyz: Vec<[f64; 3]>, original: Vec<u64>) -> Cloud {
         assert_eq!(xyz.len(), original.len(), "one original index per point");
-        assert!(
-            xyz.len() < u32::MAX as usize,
-            "a cloud holds fewer than 2^32 points"
-        );
+        assert!(xyz.len() < u32::MAX as usize, "a cloud holds fewer than 2^32 points");
         let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
         for p in &xyz {
             for k in 0..3 {
@@ -50,10 +47,7 @@ impl Cloud {
             .iter()
             .map(|p| [0, 1, 2].map(|k| (p[k] - origin[k]) as f32))
             .collect();
-        let reach = local
-            .iter()
-            .flatten()
-            .fold(0f64, |m, v| m.max(v.abs() as f64));
+        let reach = local.iter().flatten().fold(0f64, |m, v| m.max(v.abs() as f64));
         // Each local coordinate is off by at most |x|·2⁻²⁴; a distance by at most 2·√3 times that. Be generous.
         let slack = reach * 2f64.powi(-19) + f64::MIN_POSITIVE;
         Cloud {
@@ -108,19 +102,16 @@ impl Cloud {
     }
 
     /// Every point within `radius` of `q` (inclusive, exact in `f64`), sorted by (distance, original index).
-    pub fn ball(
-        &self,
-        q: &[f64; 3],
-        radius: f64,
-        scratch: &mut Vec<Neighbour<f32>>,
-        out: &mut Vec<Near>,
-    ) {
+    pub fn ball(&self, q: &[f64; 3], radius: f64, scratch: &mut Vec<Neighbour<f32>>, out: &mut Vec<Near>) {
+        self.ball_unordered(q, radius, scratch, out);
+        self.order(out);
+    }
+
+    /// [`ball`](Self::ball) in no particular order (the same set).
+    pub fn ball_unordered(&self, q: &[f64; 3], radius: f64, scratch: &mut Vec<Neighbour<f32>>, out: &mut Vec<Near>) {
         out.clear();
-        self.index.within(
-            &self.local(q),
-            (radius + self.slack) as f32 * (1.0 + 4.0 * f32::EPSILON),
-            scratch,
-        );
+        let reach = (radius + self.slack) as f32 * (1.0 + 4.0 * f32::EPSILON);
+        self.index.within_unordered(&self.local(q), reach, scratch);
         out.extend(
             scratch
                 .iter()
@@ -130,7 +121,6 @@ impl Cloud {
                 })
                 .filter(|n| n.dist <= radius),
         );
-        self.order(out);
     }
 
     /// The `k` nearest points to `q` by exact distance, ties broken by original index, optionally only those within
@@ -158,7 +148,7 @@ impl Cloud {
             None => dk + 2.0 * self.slack,
         };
         self.index
-            .within(&lq, (reach as f32) * (1.0 + 4.0 * f32::EPSILON), scratch);
+            .within_unordered(&lq, (reach as f32) * (1.0 + 4.0 * f32::EPSILON), scratch);
         out.extend(scratch.iter().map(|n| Near {
             index: n.index,
             dist: self.dist(q, n.index as usize),

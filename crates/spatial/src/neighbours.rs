@@ -34,10 +34,7 @@ macro_rules! impl_coord {
                 if points.is_empty() {
                     None
                 } else {
-                    Some(
-                        ImmutableKdTree::new_from_slice(points)
-                            .expect("a k-d tree over a non-empty slice"),
-                    )
+                    Some(ImmutableKdTree::new_from_slice(points).expect("a k-d tree over a non-empty slice"))
                 }
             }
             fn knn(tree: &Self::Tree, q: &[$t; 3], k: usize, out: &mut Vec<($t, u32)>) {
@@ -169,9 +166,7 @@ impl<A: Coord> PointIndex<A> {
         // distance and let the index order decide, as a brute-force search would.
         A::knn(&self.tree, q, (k + 1).min(self.points.len()), &mut raw);
         self.exact(q, &mut raw);
-        if raw.len() > k
-            && raw[k].0.to_f64() <= raw[k - 1].0.to_f64() * (1.0 + TIE_EPS) + f64::MIN_POSITIVE
-        {
+        if raw.len() > k && raw[k].0.to_f64() <= raw[k - 1].0.to_f64() * (1.0 + TIE_EPS) + f64::MIN_POSITIVE {
             let dk = raw[k - 1].0;
             raw.clear();
             A::within(
@@ -188,14 +183,22 @@ impl<A: Coord> PointIndex<A> {
             let m2 = sq(m);
             raw.retain(|r| r.0 <= m2);
         }
-        out.extend(
-            raw.into_iter()
-                .map(|(d, i)| Neighbour { index: i, dist2: d }),
-        );
+        out.extend(raw.into_iter().map(|(d, i)| Neighbour { index: i, dist2: d }));
     }
 
     /// Every point within `radius` of `q` (inclusive), sorted by (distance, index). Replaces the content of `out`.
     pub fn within(&self, q: &[A; 3], radius: A, out: &mut Vec<Neighbour<A>>) {
+        self.within_unordered(q, radius, out);
+        out.sort_unstable_by(|a, b| {
+            a.dist2
+                .partial_cmp(&b.dist2)
+                .unwrap_or(std::cmp::Ordering::Equal)
+                .then(a.index.cmp(&b.index))
+        });
+    }
+
+    /// [`within`](Self::within) in the tree's own order: the same set, for callers that impose their own order.
+    pub fn within_unordered(&self, q: &[A; 3], radius: A, out: &mut Vec<Neighbour<A>>) {
         out.clear();
         let r2 = sq(radius);
         let mut raw = Vec::new();
@@ -205,22 +208,14 @@ impl<A: Coord> PointIndex<A> {
             A::from_f64(r2.to_f64() * (1.0 + TIE_EPS) + f64::MIN_POSITIVE),
             &mut raw,
         );
-        self.exact(q, &mut raw);
-        raw.retain(|r| r.0 <= r2);
-        out.extend(
-            raw.into_iter()
-                .map(|(d, i)| Neighbour { index: i, dist2: d }),
-        );
+        out.extend(raw.into_iter().filter_map(|(_, i)| {
+            let d = A::dist2(&self.points[i as usize], q);
+            (d <= r2).then_some(Neighbour { index: i, dist2: d })
+        }));
     }
 
     /// [`knn`](Self::knn) for many queries over `threads` threads; the result does not depend on `threads`.
-    pub fn batch_knn(
-        &self,
-        queries: &[[A; 3]],
-        k: usize,
-        max_dist: Option<A>,
-        threads: usize,
-    ) -> Neighbourhoods<A> {
+    pub fn batch_knn(&self, queries: &[[A; 3]], k: usize, max_dist: Option<A>, threads: usize) -> Neighbourhoods<A> {
         batch(queries, threads, |q, out| self.knn(q, k, max_dist, out))
     }
 
@@ -264,10 +259,7 @@ where
         vec![run(queries)]
     } else {
         std::thread::scope(|s| {
-            let handles: Vec<_> = queries
-                .chunks(block)
-                .map(|qs| s.spawn(move || run(qs)))
-                .collect();
+            let handles: Vec<_> = queries.chunks(block).map(|qs| s.spawn(move || run(qs))).collect();
             handles
                 .into_iter()
                 .map(|h| h.join().expect("neighbour query thread"))
@@ -299,9 +291,7 @@ pub mod brute {
             .collect();
         sort_neighbours(&mut all);
         all.truncate(k);
-        all.into_iter()
-            .map(|(d, i)| Neighbour { index: i, dist2: d })
-            .collect()
+        all.into_iter().map(|(d, i)| Neighbour { index: i, dist2: d }).collect()
     }
 
     /// Every point within `radius` (inclusive), sorted by (distance, index).
@@ -314,8 +304,6 @@ pub mod brute {
             .filter(|(d, _)| *d <= r2)
             .collect();
         sort_neighbours(&mut all);
-        all.into_iter()
-            .map(|(d, i)| Neighbour { index: i, dist2: d })
-            .collect()
+        all.into_iter().map(|(d, i)| Neighbour { index: i, dist2: d }).collect()
     }
 }

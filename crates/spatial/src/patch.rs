@@ -94,23 +94,13 @@ struct Scratch {
 impl Cloud {
     /// Cuts the patches around `centers` (cloud positions) into `batch`, over `threads` threads; the result does
     /// not depend on `threads`. Buffers are reused: no allocation per patch.
-    pub fn patches(
-        &self,
-        centers: &[u32],
-        options: &PatchOptions,
-        threads: usize,
-        batch: &mut PatchBatch,
-    ) {
+    pub fn patches(&self, centers: &[u32], options: &PatchOptions, threads: usize, batch: &mut PatchBatch) {
         let n = options.points;
         batch.reset(n, centers.len());
         batch.centers.extend_from_slice(centers);
         let threads = threads.clamp(1, centers.len().max(1));
         let block = centers.len().div_ceil(threads).max(1);
-        let work = |cs: &[u32],
-                    xyz: &mut [f32],
-                    members: &mut [u32],
-                    counts: &mut [u32],
-                    scale: &mut [f64]| {
+        let work = |cs: &[u32], xyz: &mut [f32], members: &mut [u32], counts: &mut [u32], scale: &mut [f64]| {
             let mut s = Scratch {
                 tree: Vec::new(),
                 near: Vec::new(),
@@ -164,7 +154,7 @@ impl Cloud {
         let c = self.xyz()[center as usize];
         let scale = match o.shape {
             PatchShape::Ball { radius } => {
-                self.ball(&c, radius, &mut s.tree, &mut s.near);
+                self.ball_unordered(&c, radius, &mut s.tree, &mut s.near);
                 radius
             }
             PatchShape::Knn { k } => {
@@ -178,14 +168,21 @@ impl Cloud {
         s.order.extend(s.near.iter().map(|m| m.index));
         s.order.sort_unstable_by_key(|&i| original[i as usize]);
         if s.order.len() > n {
+            // Selection sampling (Knuth's algorithm S): a uniform sample of n without replacement, in one pass,
+            // keeping the candidates' order.
             let mut rng = patch_rng(o.seed, original[center as usize]);
-            // Partial Fisher–Yates: the first n are a uniform sample without replacement.
-            for i in 0..n {
-                let j = i + rng.below((s.order.len() - i) as u64) as usize;
-                s.order.swap(i, j);
+            let total = s.order.len();
+            let mut kept = 0;
+            for i in 0..total {
+                if rng.below((total - i) as u64) < (n - kept) as u64 {
+                    s.order[kept] = s.order[i];
+                    kept += 1;
+                    if kept == n {
+                        break;
+                    }
+                }
             }
             s.order.truncate(n);
-            s.order.sort_unstable_by_key(|&i| original[i as usize]);
         }
         let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
         for (row, &m) in s.order.iter().enumerate() {

@@ -48,10 +48,7 @@ impl Bounds {
 
     /// Length of the diagonal.
     pub fn diagonal(&self) -> f64 {
-        (0..3)
-            .map(|k| (self.max[k] - self.min[k]).powi(2))
-            .sum::<f64>()
-            .sqrt()
+        (0..3).map(|k| (self.max[k] - self.min[k]).powi(2)).sum::<f64>().sqrt()
     }
 
     /// Euclidean distance from `p` to the box (0 inside), over the first `dims` axes.
@@ -122,9 +119,7 @@ impl Tiling {
             size[k] = tile_size;
         }
         if (counts[0] * counts[1]).saturating_mul(counts[2]) > 1 << 24 {
-            return Err(Error::Tiling(
-                "more than 16M tiles: the tile size is too small".into(),
-            ));
+            return Err(Error::Tiling("more than 16M tiles: the tile size is too small".into()));
         }
         Ok(Tiling {
             mode,
@@ -137,30 +132,14 @@ impl Tiling {
     }
 
     /// Tiles sized so that a tile's core plus halo fits the budget at the density of `count` points over `extent`.
-    pub fn plan(
-        extent: Bounds,
-        count: u64,
-        budget: TileBudget,
-        mode: GridMode,
-        halo: f64,
-    ) -> Result<Tiling> {
+    pub fn plan(extent: Bounds, count: u64, budget: TileBudget, mode: GridMode, halo: f64) -> Result<Tiling> {
         let per_tile =
-            (budget.memory_bytes / budget.bytes_per_point.max(1) / budget.workers.max(1) as u64)
-                .max(1000) as f64;
+            (budget.memory_bytes / budget.bytes_per_point.max(1) / budget.workers.max(1) as u64).max(1000) as f64;
         let dims = if mode == GridMode::Xy { 2 } else { 3 };
-        let spans: Vec<f64> = (0..dims)
-            .map(|k| (extent.max[k] - extent.min[k]).max(0.0))
-            .collect();
+        let spans: Vec<f64> = (0..dims).map(|k| (extent.max[k] - extent.min[k]).max(0.0)).collect();
         let volume: f64 = spans.iter().product();
         let size = if count as f64 <= per_tile || volume <= 0.0 {
-            spans
-                .iter()
-                .cloned()
-                .fold(0.0, f64::max)
-                .max(halo)
-                .max(1e-9)
-                * 1.0001
-                + 1e-9
+            spans.iter().cloned().fold(0.0, f64::max).max(halo).max(1e-9) * 1.0001 + 1e-9
         } else {
             let density = count as f64 / volume;
             // density × (s + 2h)^dims ≤ per_tile
@@ -279,8 +258,7 @@ impl Tiling {
             }
         });
         let b = self.core_bounds(t);
-        let range =
-            |k: usize| c[k].saturating_sub(reach[k])..=(c[k] + reach[k]).min(self.counts[k] - 1);
+        let range = |k: usize| c[k].saturating_sub(reach[k])..=(c[k] + reach[k]).min(self.counts[k] - 1);
         let mut v = Vec::new();
         for z in range(2) {
             for y in range(1) {
@@ -291,12 +269,7 @@ impl Tiling {
                     }
                     let o = self.core_bounds(id);
                     let gap2: f64 = (0..self.dims())
-                        .map(|k| {
-                            (b.min[k] - o.max[k])
-                                .max(o.min[k] - b.max[k])
-                                .max(0.0)
-                                .powi(2)
-                        })
+                        .map(|k| (b.min[k] - o.max[k]).max(o.min[k] - b.max[k]).max(0.0).powi(2))
                         .sum();
                     if gap2.sqrt() <= h {
                         v.push(id);

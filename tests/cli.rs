@@ -205,3 +205,119 @@ fn stdin_and_stdout_streams() {
     let o = run(&["convert", out.to_str().unwrap(), "-", "--format", "las"]);
     assert_one_line_error(&o, "stdout");
 }
+
+fn write_sphere(path: &Path, n: usize) {
+    let mut r = synthetic::Rng::new(3);
+    let mut s = String::new();
+    for _ in 0..n {
+        let (z, t) = (r.uniform() * 2.0 - 1.0, r.uniform() * std::f64::consts::TAU);
+        let q = (1.0 - z * z).sqrt();
+        s += &format!("{} {} {}\n", q * t.cos(), q * t.sin(), z);
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+#[test]
+fn corrupt_then_eval_reports_the_papers_metrics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let clean = tmp.path().join("sphere.xyz");
+    write_sphere(&clean, 5000);
+    let noisy = tmp.path().join("noisy.ply");
+    let labels = tmp.path().join("labels.txt");
+    let args = |out: &Path| {
+        vec![
+            "corrupt".to_string(),
+            clean.display().to_string(),
+            "-o".into(),
+            out.display().to_string(),
+            "--noise".into(),
+            "0.01".into(),
+            "--outliers".into(),
+            "0.3".into(),
+            "--labels".into(),
+            labels.display().to_string(),
+            "--seed".into(),
+            "4".into(),
+        ]
+    };
+    let o = bin().args(args(&noisy)).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("1500 outliers"), "{}", stderr(&o));
+    // Reproducible.
+    let again = tmp.path().join("again.ply");
+    assert!(bin().args(args(&again)).output().unwrap().status.success());
+    assert_eq!(std::fs::read(&noisy).unwrap(), std::fs::read(&again).unwrap());
+    let text = std::fs::read_to_string(&labels).unwrap();
+    assert_eq!(text.lines().filter(|l| *l == "1").count(), 1500);
+    // Perfect predictions score 1; the noisy cloud is farther from the sphere than the sphere itself.
+    let o = run(&[
+        "eval",
+        "--reference",
+        clean.to_str().unwrap(),
+        "--input",
+        noisy.to_str().unwrap(),
+        "--labels",
+        labels.to_str().unwrap(),
+        "--predicted",
+        noisy.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["outliers"]["f1"], 1.0);
+    assert!(v["chamfer"].as_f64().unwrap() > 1e-4);
+    let o = run(&[
+        "eval",
+        "--reference",
+        clean.to_str().unwrap(),
+        "--input",
+        clean.to_str().unwrap(),
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["chamfer"], 0.0);
+    // Mismatched label counts are an error.
+    std::fs::write(tmp.path().join("short.txt"), "0\n1\n").unwrap();
+    let o = run(&[
+        "eval",
+        "--reference",
+        clean.to_str().unwrap(),
+        "--input",
+        noisy.to_str().unwrap(),
+        "--labels",
+        labels.to_str().unwrap(),
+        "--predicted",
+        tmp.path().join("short.txt").to_str().unwrap(),
+    ]);
+    assert_one_line_error(&o, "short.txt");
+}
+
+#[test]
+fn corrupt_samples_meshes_uniformly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let obj = tmp.path().join("quad.obj");
+    std::fs::write(&obj, "v 0 0 0\nv 2 0 0\nv 2 1 0\nv 0 1 0\nf 1 2 3 4\n").unwrap();
+    let out = tmp.path().join("quad.xyz");
+    let o = run(&[
+        "corrupt",
+        obj.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--sample",
+        "4000",
+        "--seed",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let pts: Vec<Vec<f64>> = text
+        .lines()
+        .map(|l| l.split(' ').map(|w| w.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(pts.len(), 4000);
+    let left = pts.iter().filter(|p| p[0] < 1.0).count() as f64 / 4000.0;
+    assert!((left - 0.5).abs() < 0.03, "{left}");
+    assert!(pts
+        .iter()
+        .all(|p| p[2] == 0.0 && (0.0..=2.0).contains(&p[0]) && (0.0..=1.0).contains(&p[1])));
+}

@@ -2,6 +2,7 @@
 //! any error as one line (`pointclean: FILE: where: cause`) with a non-zero exit status.
 
 mod convert;
+mod evaluate;
 mod info;
 mod progress;
 
@@ -48,6 +49,107 @@ enum Command {
         #[arg(long, default_value_t = pointclean_io::DEFAULT_CHUNK_POINTS)]
         chunk_points: usize,
     },
+    /// Make a test cloud: PointCleanNet noise and outliers (with labels), directional noise, mesh sampling.
+    Corrupt {
+        /// Clean point cloud, or a mesh (OBJ, OFF, STL; PLY with --sample) to sample.
+        input: PathBuf,
+        /// Output cloud; outliers are labelled (LAS class 7, or an `outlier` PLY/XYZ attribute).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Gaussian noise level, a fraction of the bbox diagonal (per-axis σ = level·diag/√3), e.g. 0.01.
+        #[arg(long, default_value_t = 0.0)]
+        noise: f64,
+        /// Fraction of points replaced by outliers, e.g. 0.3.
+        #[arg(long, default_value_t = 0.0)]
+        outliers: f64,
+        /// Outlier placement.
+        #[arg(long, value_enum, default_value_t = OutlierKindArg::Gaussian)]
+        outlier_kind: OutlierKindArg,
+        /// Directional noise: the scanning direction `DX,DY,DZ`, with --along and --across.
+        #[arg(long, value_delimiter = ',', num_args = 3)]
+        direction: Option<Vec<f64>>,
+        /// σ along the direction, a fraction of the diagonal.
+        #[arg(long, default_value_t = 0.0)]
+        along: f64,
+        /// σ across the direction, a fraction of the diagonal.
+        #[arg(long, default_value_t = 0.0)]
+        across: f64,
+        /// Scale to a unit bounding-box diagonal first.
+        #[arg(long)]
+        normalise: bool,
+        /// Points to sample from a mesh (default 100000).
+        #[arg(long)]
+        sample: Option<usize>,
+        /// Also write the labels as a text file, one 0/1 per point.
+        #[arg(long)]
+        labels: Option<PathBuf>,
+        /// Seed: the same seed gives the same file.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Compare a cleaned cloud with its clean reference: Chamfer, RMSD, point-to-mesh, outlier precision/recall/F1/F2.
+    Eval {
+        /// The clean reference cloud.
+        #[arg(long)]
+        reference: PathBuf,
+        /// The cloud to score.
+        #[arg(long)]
+        input: PathBuf,
+        /// True outlier labels (0/1 per line, or a cloud with `outlier` / class 7 points).
+        #[arg(long)]
+        labels: Option<PathBuf>,
+        /// Predicted outlier flags, same forms as --labels.
+        #[arg(long)]
+        predicted: Option<PathBuf>,
+        /// A mesh for point-to-surface distances.
+        #[arg(long)]
+        mesh: Option<PathBuf>,
+        /// Use this many reference points for the Chamfer second term.
+        #[arg(long)]
+        reference_sample: Option<usize>,
+        /// JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+    },
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum BenchCommand {
+    /// The paper's protocol: every method and setting on the test shapes; CSV, Markdown and SVG plots.
+    Quality {
+        /// Shapes (default: the paper's 10 test shapes in ../shared/data/shapes).
+        #[arg(long, num_args = 1..)]
+        shapes: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long, default_value = "bench-quality")]
+        out: PathBuf,
+        /// Use at most this many points of each shape.
+        #[arg(long)]
+        max_points: Option<usize>,
+        /// Reference points for the Chamfer second term (default: all).
+        #[arg(long)]
+        reference_sample: Option<usize>,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Two noise levels and one outlier set only.
+        #[arg(long)]
+        quick: bool,
+    },
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum OutlierKindArg {
+    Gaussian,
+    Uniform,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -96,6 +198,72 @@ fn main() -> ExitCode {
             };
             convert::run(&input, &output, &options)
         }
+        Command::Corrupt {
+            input,
+            output,
+            noise,
+            outliers,
+            outlier_kind,
+            direction,
+            along,
+            across,
+            normalise,
+            sample,
+            labels,
+            seed,
+        } => {
+            let options = evaluate::CorruptOptions {
+                noise,
+                outliers,
+                outlier_kind: match outlier_kind {
+                    OutlierKindArg::Gaussian => pointclean_eval::corrupt::OutlierKind::Gaussian,
+                    OutlierKindArg::Uniform => pointclean_eval::corrupt::OutlierKind::Uniform,
+                },
+                directional: direction.map(|d| ([d[0], d[1], d[2]], along, across)),
+                normalise,
+                sample,
+                labels,
+                seed,
+            };
+            evaluate::corrupt(&input, &output, &options)
+        }
+        Command::Eval {
+            reference,
+            input,
+            labels,
+            predicted,
+            mesh,
+            reference_sample,
+            json,
+            threads,
+        } => evaluate::eval(&evaluate::EvalOptions {
+            reference,
+            input,
+            labels,
+            predicted,
+            mesh,
+            reference_sample,
+            json,
+            threads,
+        }),
+        Command::Bench {
+            what:
+                BenchCommand::Quality {
+                    shapes,
+                    out,
+                    max_points,
+                    reference_sample,
+                    threads,
+                    quick,
+                },
+        } => evaluate::bench_quality(&evaluate::BenchOptions {
+            shapes,
+            out,
+            max_points,
+            reference_sample,
+            threads,
+            quick,
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

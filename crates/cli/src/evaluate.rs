@@ -1,0 +1,288 @@
+//! `pointclean corrupt`, `pointclean eval` and `pointclean bench quality`: the paper's test protocol on the command
+//! line.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use pointclean_eval::corrupt::{self, Normalisation, OutlierKind};
+use pointclean_eval::{metrics, plot, quality};
+use pointclean_io::{
+    Attributes, Dimension, Format, Mesh, MeshFormat, PointChunk, ScalarType, Schema, SinkOptions, SourceInfo,
+};
+use serde::Serialize;
+
+pub struct CorruptOptions {
+    pub noise: f64,
+    pub outliers: f64,
+    pub outlier_kind: OutlierKind,
+    pub directional: Option<([f64; 3], f64, f64)>,
+    pub normalise: bool,
+    pub sample: Option<usize>,
+    pub labels: Option<PathBuf>,
+    pub seed: u64,
+}
+
+fn read_points(path: &Path, sample: Option<usize>, seed: u64) -> Result<Vec<[f64; 3]>> {
+    let mesh_ext = MeshFormat::from_extension(path);
+    if matches!(mesh_ext, Some(MeshFormat::Obj | MeshFormat::Off | MeshFormat::Stl))
+        || (sample.is_some() && mesh_ext == Some(MeshFormat::Ply))
+    {
+        let mesh = Mesh::read(path)?;
+        let n = sample.unwrap_or(100_000);
+        let pts = corrupt::sample_mesh(&mesh, n, seed);
+        if pts.is_empty() {
+            bail!("{}: the mesh has no area to sample", path.display());
+        }
+        return Ok(pts);
+    }
+    Ok(pointclean_io::read_all(path)?.1.xyz)
+}
+
+fn write_points(path: &Path, xyz: Vec<[f64; 3]>, labels: Option<&[bool]>) -> Result<()> {
+    let format = Format::from_extension(path);
+    let las = matches!(format, Some(Format::Las | Format::Laz));
+    let (dims, cols) = match labels {
+        Some(l) if las => (
+            vec![Dimension::new("classification", ScalarType::U8)],
+            vec![l.iter().map(|&o| if o { 7.0 } else { 1.0 }).collect()],
+        ),
+        Some(l) => (
+            vec![Dimension::new("outlier", ScalarType::U8)],
+            vec![l.iter().map(|&o| o as u8 as f64).collect()],
+        ),
+        None => (vec![], vec![]),
+    };
+    let info = SourceInfo {
+        path: path.to_path_buf(),
+        format: format.unwrap_or(Format::Xyz),
+        point_count: Some(xyz.len() as u64),
+        schema: Schema {
+            xyz: ScalarType::F64,
+            dims,
+        },
+        las_header: None,
+        ply: None,
+    };
+    let chunk = PointChunk {
+        index: (0..xyz.len() as u64).collect(),
+        xyz,
+        attributes: Attributes::Columns(cols),
+    };
+    let mut sink = pointclean_io::create(path, &info, &SinkOptions::default())?;
+    sink.write_chunk(&chunk)?;
+    sink.finish()?;
+    Ok(())
+}
+
+pub fn corrupt(input: &Path, output: &Path, o: &CorruptOptions) -> Result<()> {
+    if pointclean_io::same_file(input, output) {
+        bail!("{}: refusing to overwrite the input", output.display());
+    }
+    let mut clean = read_points(input, o.sample, o.seed)?;
+    if o.normalise {
+        Normalisation::of(&clean).apply(&mut clean);
+    }
+    let diag = pointclean_spatial::Bounds::of(clean.iter().copied()).map_or(0.0, |b| b.diagonal());
+    let sigma = corrupt::noise_sigma(o.noise, diag);
+    let mut pts = clean.clone();
+    corrupt::add_gaussian_noise(&mut pts, sigma, o.seed);
+    if let Some((dir, along, across)) = o.directional {
+        corrupt::add_directional_noise(&mut pts, dir, along * diag, across * diag, o.seed ^ 0xD1);
+    }
+    let labels = (o.outliers > 0.0)
+        .then(|| corrupt::replace_with_outliers(&mut pts, &clean, o.outliers, o.outlier_kind, sigma, o.seed ^ 0x0A));
+    if let (Some(path), Some(l)) = (&o.labels, &labels) {
+        let text: String = l.iter().map(|&b| if b { "1\n" } else { "0\n" }).collect();
+        std::fs::write(path, text).with_context(|| format!("{}: cannot write labels", path.display()))?;
+    }
+    let n = pts.len();
+    let outliers = labels.as_ref().map_or(0, |l| l.iter().filter(|&&b| b).count());
+    write_points(output, pts, labels.as_deref())?;
+    eprintln!(
+        "pointclean: wrote {n} points ({outliers} outliers, noise σ {sigma:.3e} per axis, diagonal {diag:.6}) to {}",
+        output.display()
+    );
+    Ok(())
+}
+
+fn read_flags(path: &Path) -> Result<Vec<bool>> {
+    if matches!(
+        Format::from_extension(path),
+        Some(Format::Las | Format::Laz | Format::Ply)
+    ) {
+        let (info, all) = pointclean_io::read_all(path)?;
+        let cols = pointclean_io::columns(&info, &all)?;
+        if let Some(i) = info.schema.find("outlier") {
+            return Ok(cols[i].iter().map(|&v| v != 0.0).collect());
+        }
+        if let Some(i) = info.schema.find("classification") {
+            return Ok(cols[i].iter().map(|&v| v == 7.0 || v == 18.0).collect());
+        }
+        bail!(
+            "{}: no 'outlier' or 'classification' attribute to read flags from",
+            path.display()
+        );
+    }
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| match l.trim() {
+            "0" => Ok(false),
+            "1" => Ok(true),
+            other => bail!("{}: line {}: expected 0 or 1, found '{other}'", path.display(), i + 1),
+        })
+        .collect()
+}
+
+#[derive(Serialize)]
+struct EvalReport {
+    reference: PathBuf,
+    input: PathBuf,
+    points: usize,
+    reference_points: usize,
+    #[serde(flatten)]
+    distances: metrics::CloudDistances,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mesh: Option<metrics::MeshDistances>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    outliers: Option<metrics::OutlierScores>,
+}
+
+pub struct EvalOptions {
+    pub reference: PathBuf,
+    pub input: PathBuf,
+    pub labels: Option<PathBuf>,
+    pub predicted: Option<PathBuf>,
+    pub mesh: Option<PathBuf>,
+    pub reference_sample: Option<usize>,
+    pub json: bool,
+    pub threads: usize,
+}
+
+pub fn eval(o: &EvalOptions) -> Result<()> {
+    let reference = pointclean_io::read_all(&o.reference)?.1.xyz;
+    let input = pointclean_io::read_all(&o.input)?.1.xyz;
+    let distances = metrics::cloud_distances(&input, &reference, o.reference_sample, o.threads);
+    let mesh = match &o.mesh {
+        Some(m) => Some(metrics::mesh_distances(&input, &Mesh::read(m)?)),
+        None => None,
+    };
+    let outliers = match (&o.labels, &o.predicted) {
+        (Some(l), Some(p)) => {
+            let (truth, pred) = (read_flags(l)?, read_flags(p)?);
+            if truth.len() != pred.len() {
+                bail!(
+                    "{} has {} labels, {} has {} predictions",
+                    l.display(),
+                    truth.len(),
+                    p.display(),
+                    pred.len()
+                );
+            }
+            Some(metrics::outlier_scores(&truth, &pred))
+        }
+        (None, None) => None,
+        _ => bail!("--labels and --predicted go together"),
+    };
+    let r = EvalReport {
+        reference: o.reference.clone(),
+        input: o.input.clone(),
+        points: input.len(),
+        reference_points: reference.len(),
+        distances,
+        mesh,
+        outliers,
+    };
+    if o.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!("| metric | value |\n|---|---:|");
+    println!("| points (input / reference) | {} / {} |", r.points, r.reference_points);
+    println!("| Chamfer (unit diagonal²) | {:.6e} |", distances.chamfer);
+    println!("| Chamfer ×1e4 | {:.4} |", distances.chamfer * 1e4);
+    println!("| RMSD (unit diagonal) | {:.6e} |", distances.rmsd);
+    if let Some(m) = mesh {
+        println!(
+            "| point-to-mesh mean / RMS / max | {:.3e} / {:.3e} / {:.3e} |",
+            m.mean, m.rms, m.max
+        );
+    }
+    if let Some(s) = outliers {
+        println!("| outlier precision / recall | {:.4} / {:.4} |", s.precision, s.recall);
+        println!("| outlier F1 / F2 | {:.4} / {:.4} |", s.f1, s.f2);
+    }
+    Ok(())
+}
+
+/// The paper's 10 validation/test shapes.
+pub const TEST_SHAPES: [&str; 10] = [
+    "cylinder",
+    "galera",
+    "netsuke",
+    "boxunion2",
+    "box_push",
+    "dragon",
+    "icosahedron",
+    "happy",
+    "column_head",
+    "star_smooth",
+];
+
+pub struct BenchOptions {
+    pub shapes: Vec<PathBuf>,
+    pub out: PathBuf,
+    pub max_points: Option<usize>,
+    pub reference_sample: Option<usize>,
+    pub threads: usize,
+    pub quick: bool,
+}
+
+pub fn bench_quality(o: &BenchOptions) -> Result<()> {
+    let shapes: Vec<PathBuf> = if o.shapes.is_empty() {
+        let dir = Path::new("../shared/data/shapes");
+        TEST_SHAPES.iter().map(|s| dir.join(format!("{s}100k.xyz"))).collect()
+    } else {
+        o.shapes.clone()
+    };
+    for s in &shapes {
+        if !s.exists() {
+            bail!("{}: shape not found (pass --shapes)", s.display());
+        }
+    }
+    let mut options = quality::QualityOptions::paper(shapes);
+    options.max_points = o.max_points;
+    options.reference_sample = o.reference_sample;
+    options.threads = o.threads;
+    if o.quick {
+        options.noise_levels = vec![0.0, 0.01];
+        options.outlier_noise_levels = vec![0.0];
+    }
+    std::fs::create_dir_all(&o.out).with_context(|| format!("{}: cannot create", o.out.display()))?;
+    let start = std::time::Instant::now();
+    let report = quality::run(&options, &[], |what| {
+        eprintln!(
+            "pointclean: bench quality: {what} ({:.0} s)",
+            start.elapsed().as_secs_f64()
+        )
+    })?;
+    let write = |name: &str, text: String| -> Result<()> {
+        let p = o.out.join(name);
+        std::fs::write(&p, text).with_context(|| format!("{}: cannot write", p.display()))
+    };
+    let md = quality::markdown(&report, &options);
+    write("quality.csv", quality::csv(&report))?;
+    write("quality.md", md.clone())?;
+    write("quality.json", serde_json::to_string_pretty(&report)?)?;
+    plot::chamfer_vs_noise(&report, &o.out.join("chamfer_vs_noise.svg")).context("chamfer plot")?;
+    plot::outlier_scores(&report, &o.out.join("outliers_f1_f2.svg")).context("outlier plot")?;
+    println!("{md}");
+    eprintln!(
+        "pointclean: bench quality: {} shapes in {:.0} s; wrote {}/quality.{{csv,md,json}} and two SVG plots",
+        options.shapes.len(),
+        start.elapsed().as_secs_f64(),
+        o.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,156 @@
+//! SVG plots of a quality report, like the paper's quantitative figures.
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use crate::quality::{mean_chamfer, QualityReport};
+
+const COLOURS: [RGBColor; 8] = [
+    RGBColor(0, 0, 0),
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+];
+
+fn err(e: impl std::fmt::Display) -> std::io::Error {
+    std::io::Error::other(e.to_string())
+}
+
+/// Mean Chamfer (×1e4, log scale) against noise level, one line per method and setting.
+pub fn chamfer_vs_noise(report: &QualityReport, path: &Path) -> std::io::Result<()> {
+    let means = mean_chamfer(report);
+    let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    for (m, s, l, v) in &means {
+        let name = if s == "-" || s == "default" {
+            m.clone()
+        } else {
+            format!("{m} {s}")
+        };
+        match series.iter_mut().find(|x| x.0 == name) {
+            Some(x) => x.1.push((l * 100.0, v * 1e4)),
+            None => series.push((name, vec![(l * 100.0, v * 1e4)])),
+        }
+    }
+    for s in &mut series {
+        s.1.sort_by(|a, b| a.0.total_cmp(&b.0));
+        s.1.retain(|p| p.1 > 0.0);
+    }
+    let xmax = means.iter().map(|m| m.2 * 100.0).fold(0.0, f64::max).max(0.1);
+    let ys: Vec<f64> = series.iter().flat_map(|s| s.1.iter().map(|p| p.1)).collect();
+    let (ymin, ymax) = (
+        ys.iter().cloned().fold(f64::INFINITY, f64::min).max(1e-6),
+        ys.iter().cloned().fold(0.0, f64::max).max(1e-5),
+    );
+    let root = SVGBackend::new(path, (900, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Chamfer measure vs noise level (mean over shapes)", ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..xmax * 1.05, (ymin * 0.8..ymax * 1.25).log_scale())
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("noise level (% of diagonal)")
+        .y_desc("Chamfer ×1e4")
+        .draw()
+        .map_err(err)?;
+    for (i, (name, pts)) in series.iter().enumerate() {
+        let c = COLOURS[i % COLOURS.len()];
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))
+            .map_err(err)?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
+            .map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+/// Mean F1 and F2 per outlier method (best setting of each family per kind), as grouped bars.
+pub fn outlier_scores(report: &QualityReport, path: &Path) -> std::io::Result<()> {
+    let mut bars: Vec<(String, f64, f64)> = Vec::new();
+    for kind in ["gaussian", "uniform"] {
+        let mut keys: Vec<(String, String)> = report
+            .outliers
+            .iter()
+            .filter(|r| r.kind == kind)
+            .map(|r| (r.method.clone(), r.setting.clone()))
+            .collect();
+        keys.sort();
+        keys.dedup();
+        let mean = |m: &str, s: &str, f: fn(&crate::quality::OutlierRow) -> f64| {
+            let v: Vec<f64> = report
+                .outliers
+                .iter()
+                .filter(|r| r.kind == kind && r.method == m && r.setting == s)
+                .map(f)
+                .collect();
+            v.iter().sum::<f64>() / v.len().max(1) as f64
+        };
+        let mut families: Vec<String> = keys.iter().map(|k| k.0.clone()).collect();
+        families.dedup();
+        for fam in families {
+            let best = keys
+                .iter()
+                .filter(|k| k.0 == fam)
+                .max_by(|a, b| mean(&a.0, &a.1, |r| r.f1).total_cmp(&mean(&b.0, &b.1, |r| r.f1)));
+            if let Some((m, s)) = best {
+                bars.push((format!("{kind}: {m} {s}"), mean(m, s, |r| r.f1), mean(m, s, |r| r.f2)));
+            }
+        }
+    }
+    let root = SVGBackend::new(path, (900, 120 + 40 * bars.len() as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let n = bars.len().max(1) as f64;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Outlier detection: F1 (blue) and F2 (orange), best setting per method",
+            ("sans-serif", 20),
+        )
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(260)
+        .build_cartesian_2d(0.0..1.0, 0.0..n)
+        .map_err(err)?;
+    let labels: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
+    chart
+        .configure_mesh()
+        .disable_y_mesh()
+        .y_labels(bars.len().max(1))
+        .y_label_formatter(&|y| labels.get(*y as usize).cloned().unwrap_or_default())
+        .x_desc("score")
+        .draw()
+        .map_err(err)?;
+    for (i, (_, f1, f2)) in bars.iter().enumerate() {
+        let y = i as f64;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(0.0, y + 0.1), (*f1, y + 0.45)],
+                COLOURS[1].filled(),
+            )))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(0.0, y + 0.5), (*f2, y + 0.85)],
+                COLOURS[2].filled(),
+            )))
+            .map_err(err)?;
+    }
+    root.present().map_err(err)
+}

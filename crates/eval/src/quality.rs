@@ -1,0 +1,494 @@
+//! The paper's test protocol (`pointclean bench quality`): noise and outlier sets over test shapes, every method at
+//! each of its settings, the oracle-best classic setting per level, CSV / Markdown / SVG output.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::baselines::{bilateral_smooth, jet_smooth, radius_outliers, statistical_outliers, BilateralOptions};
+use crate::corrupt::{add_gaussian_noise, noise_sigma, replace_with_outliers, Normalisation, OutlierKind};
+use crate::metrics::{cloud_distances, outlier_scores};
+
+/// A cleaner under test besides the classic baselines (the learned pipeline plugs in here).
+pub trait Cleaner: Sync {
+    /// Name in tables and plots.
+    fn name(&self) -> String;
+    /// Denoised positions of `points` (unit-diagonal shape).
+    fn denoise(&self, points: &[[f64; 3]]) -> Vec<[f64; 3]>;
+    /// Outlier flags for `points`.
+    fn outliers(&self, points: &[[f64; 3]]) -> Vec<bool>;
+}
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct QualityOptions {
+    /// Clean shapes (XYZ/PLY/LAS files).
+    pub shapes: Vec<PathBuf>,
+    /// Noise levels (fractions of the diagonal) for the denoising table.
+    pub noise_levels: Vec<f64>,
+    /// Fraction of points replaced by outliers in the outlier sets.
+    pub outlier_fraction: f64,
+    /// Noise levels combined with outliers.
+    pub outlier_noise_levels: Vec<f64>,
+    /// Use at most this many points of each shape (every ⌈n/m⌉-th), `None` for all.
+    pub max_points: Option<usize>,
+    /// Subsample the reference to this many points for the Chamfer second term, `None` for all.
+    pub reference_sample: Option<usize>,
+    /// Threads for the baselines and metrics.
+    pub threads: usize,
+    /// Seed of every corruption.
+    pub seed: u64,
+}
+
+impl QualityOptions {
+    /// The paper's protocol on `shapes`: noise {0, 0.25, 0.5, 1, 1.5, 2.5}%, outliers 30% with noise {0, 0.5, 1}%.
+    pub fn paper(shapes: Vec<PathBuf>) -> QualityOptions {
+        QualityOptions {
+            shapes,
+            noise_levels: vec![0.0, 0.0025, 0.005, 0.01, 0.015, 0.025],
+            outlier_fraction: 0.3,
+            outlier_noise_levels: vec![0.0, 0.005, 0.01],
+            max_points: None,
+            reference_sample: None,
+            threads: 2,
+            seed: 2019,
+        }
+    }
+}
+
+/// One denoising measurement.
+#[derive(Debug, Clone, Serialize)]
+pub struct DenoiseRow {
+    /// Shape file stem.
+    pub shape: String,
+    /// Noise level.
+    pub level: f64,
+    /// Method family (`input`, `jet`, `bilateral`, or a cleaner's name).
+    pub method: String,
+    /// Setting within the family (`k24`, ...).
+    pub setting: String,
+    /// Chamfer measure (unit diagonal², not rooted).
+    pub chamfer: f64,
+    /// RMSD (unit diagonal).
+    pub rmsd: f64,
+    /// Seconds the method took.
+    pub seconds: f64,
+}
+
+/// One outlier measurement.
+#[derive(Debug, Clone, Serialize)]
+pub struct OutlierRow {
+    /// Shape file stem.
+    pub shape: String,
+    /// `gaussian` or `uniform`.
+    pub kind: String,
+    /// Noise level added besides the outliers.
+    pub level: f64,
+    /// Method family (`sor`, `radius`, or a cleaner's name).
+    pub method: String,
+    /// Setting.
+    pub setting: String,
+    /// Precision.
+    pub precision: f64,
+    /// Recall.
+    pub recall: f64,
+    /// F1.
+    pub f1: f64,
+    /// F2.
+    pub f2: f64,
+    /// Chamfer of the cloud after removing the flagged points and smoothing with the best jet (`sor` +
+    /// `jet` rows only, else NaN).
+    pub chamfer_after: f64,
+}
+
+/// Everything measured.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct QualityReport {
+    /// Denoising rows.
+    pub denoise: Vec<DenoiseRow>,
+    /// Outlier rows.
+    pub outliers: Vec<OutlierRow>,
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+fn seed_for(seed: u64, shape: usize, level: f64, salt: u64) -> u64 {
+    seed ^ (shape as u64).wrapping_mul(0x9E37_79B9) ^ (level * 1e6) as u64 ^ salt.rotate_left(32)
+}
+
+/// The classic denoisers and their settings (CGAL's small / medium / large jets, bilateral 1 and 2 passes).
+pub fn denoise_settings() -> Vec<(&'static str, String)> {
+    let mut v: Vec<(&'static str, String)> = [24, 64, 128].iter().map(|k| ("jet", format!("k{k}"))).collect();
+    v.push(("bilateral", "k120-n60-it1".into()));
+    v.push(("bilateral", "k120-n60-it2".into()));
+    v
+}
+
+fn run_denoiser(method: &str, setting: &str, points: &[[f64; 3]], threads: usize) -> Vec<[f64; 3]> {
+    match method {
+        "jet" => jet_smooth(points, setting[1..].parse().expect("jet setting kN"), threads),
+        "bilateral" => {
+            let iterations = if setting.ends_with("it1") { 1 } else { 2 };
+            bilateral_smooth(
+                points,
+                &BilateralOptions {
+                    iterations,
+                    ..Default::default()
+                },
+                threads,
+            )
+        }
+        _ => points.to_vec(),
+    }
+}
+
+/// Statistical and radius outlier settings tried (PDAL's defaults k 8, m 2 among them).
+pub fn outlier_settings() -> Vec<(&'static str, String)> {
+    let mut v = Vec::new();
+    for k in [8, 16, 32] {
+        for m in [1.0, 2.0, 3.0] {
+            v.push(("sor", format!("k{k}-m{m}")));
+        }
+    }
+    for r in [0.01, 0.02, 0.04] {
+        for n in [2, 4, 8] {
+            v.push(("radius", format!("r{r}-n{n}")));
+        }
+    }
+    v
+}
+
+fn run_outliers(method: &str, setting: &str, points: &[[f64; 3]], threads: usize) -> Vec<bool> {
+    let parts: Vec<&str> = setting.split('-').collect();
+    let num = |s: &str| s[1..].parse::<f64>().expect("numeric setting");
+    match method {
+        "sor" => statistical_outliers(points, num(parts[0]) as usize, num(parts[1]), threads),
+        _ => radius_outliers(points, num(parts[0]), num(parts[1]) as usize, threads),
+    }
+}
+
+/// Loads a shape as a unit-diagonal cloud (subsampled to `max_points`).
+pub fn load_shape(path: &Path, max_points: Option<usize>) -> pointclean_io::Result<Vec<[f64; 3]>> {
+    let (_, all) = pointclean_io::read_all(path)?;
+    let step = max_points.map_or(1, |m| all.xyz.len().div_ceil(m.max(1)).max(1));
+    let mut pts: Vec<[f64; 3]> = all.xyz.into_iter().step_by(step).collect();
+    Normalisation::of(&pts).apply(&mut pts);
+    Ok(pts)
+}
+
+/// Runs the protocol. `progress` is told each finished (shape, set).
+pub fn run(
+    options: &QualityOptions,
+    cleaners: &[&dyn Cleaner],
+    mut progress: impl FnMut(&str),
+) -> pointclean_io::Result<QualityReport> {
+    let mut report = QualityReport::default();
+    let t = options.threads;
+    for (si, path) in options.shapes.iter().enumerate() {
+        let clean = load_shape(path, options.max_points)?;
+        let name = stem(path);
+        for &level in &options.noise_levels {
+            let mut noisy = clean.clone();
+            add_gaussian_noise(
+                &mut noisy,
+                noise_sigma(level, 1.0),
+                seed_for(options.seed, si, level, 1),
+            );
+            let mut push = |method: &str, setting: &str, out: &[[f64; 3]], secs: f64| {
+                let d = cloud_distances(out, &clean, options.reference_sample, t);
+                report.denoise.push(DenoiseRow {
+                    shape: name.clone(),
+                    level,
+                    method: method.into(),
+                    setting: setting.into(),
+                    chamfer: d.chamfer,
+                    rmsd: d.rmsd,
+                    seconds: secs,
+                });
+            };
+            push("input", "-", &noisy, 0.0);
+            for (m, s) in denoise_settings() {
+                let start = Instant::now();
+                let out = run_denoiser(m, &s, &noisy, t);
+                push(m, &s, &out, start.elapsed().as_secs_f64());
+            }
+            for c in cleaners {
+                let start = Instant::now();
+                let out = c.denoise(&noisy);
+                push(&c.name(), "default", &out, start.elapsed().as_secs_f64());
+            }
+            progress(&format!("{name} noise {:.2}%", level * 100.0));
+        }
+        for kind in [OutlierKind::Gaussian, OutlierKind::Uniform] {
+            let kind_name = if kind == OutlierKind::Gaussian {
+                "gaussian"
+            } else {
+                "uniform"
+            };
+            for &level in &options.outlier_noise_levels {
+                let mut pts = clean.clone();
+                let sigma = noise_sigma(level, 1.0);
+                add_gaussian_noise(&mut pts, sigma, seed_for(options.seed, si, level, 2));
+                let labels = replace_with_outliers(
+                    &mut pts,
+                    &clean,
+                    options.outlier_fraction,
+                    kind,
+                    sigma,
+                    seed_for(options.seed, si, level, 3 + kind as u64),
+                );
+                let mut rows: Vec<(String, String, Vec<bool>)> = outlier_settings()
+                    .into_iter()
+                    .map(|(m, s)| {
+                        let flags = run_outliers(m, &s, &pts, t);
+                        (m.to_string(), s, flags)
+                    })
+                    .collect();
+                for c in cleaners {
+                    rows.push((c.name(), "default".into(), c.outliers(&pts)));
+                }
+                // The paper's last comparison: the best SOR setting, then the best jet, against the clean shape.
+                let best_sor = rows
+                    .iter()
+                    .filter(|r| r.0 == "sor")
+                    .max_by(|a, b| {
+                        outlier_scores(&labels, &a.2)
+                            .f1
+                            .total_cmp(&outlier_scores(&labels, &b.2).f1)
+                    })
+                    .map(|r| r.1.clone());
+                for (method, setting, flags) in &rows {
+                    let s = outlier_scores(&labels, flags);
+                    let chamfer_after = if Some(setting) == best_sor.as_ref() && method == "sor" {
+                        let kept: Vec<[f64; 3]> = pts.iter().zip(flags).filter(|(_, &f)| !f).map(|(p, _)| *p).collect();
+                        [24, 64, 128]
+                            .iter()
+                            .map(|&k| {
+                                cloud_distances(&jet_smooth(&kept, k, t), &clean, options.reference_sample, t).chamfer
+                            })
+                            .fold(f64::INFINITY, f64::min)
+                    } else if cleaners.iter().any(|c| &c.name() == method) {
+                        let c = cleaners.iter().find(|c| &c.name() == method).expect("cleaner");
+                        let kept: Vec<[f64; 3]> = pts.iter().zip(flags).filter(|(_, &f)| !f).map(|(p, _)| *p).collect();
+                        cloud_distances(&c.denoise(&kept), &clean, options.reference_sample, t).chamfer
+                    } else {
+                        f64::NAN
+                    };
+                    report.outliers.push(OutlierRow {
+                        shape: name.clone(),
+                        kind: kind_name.into(),
+                        level,
+                        method: method.clone(),
+                        setting: setting.clone(),
+                        precision: s.precision,
+                        recall: s.recall,
+                        f1: s.f1,
+                        f2: s.f2,
+                        chamfer_after,
+                    });
+                }
+                progress(&format!("{name} outliers {kind_name} + noise {:.2}%", level * 100.0));
+            }
+        }
+    }
+    Ok(report)
+}
+
+/// Mean over shapes of each (method, setting) at each level.
+pub fn mean_chamfer(report: &QualityReport) -> Vec<(String, String, f64, f64)> {
+    let mut keys: Vec<(String, String, u64)> = report
+        .denoise
+        .iter()
+        .map(|r| (r.method.clone(), r.setting.clone(), r.level.to_bits()))
+        .collect();
+    keys.sort_by(|a, b| {
+        (a.0.as_str(), a.1.as_str(), f64::from_bits(a.2))
+            .partial_cmp(&(b.0.as_str(), b.1.as_str(), f64::from_bits(b.2)))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    keys.dedup();
+    keys.into_iter()
+        .map(|(m, s, l)| {
+            let v: Vec<f64> = report
+                .denoise
+                .iter()
+                .filter(|r| r.method == m && r.setting == s && r.level.to_bits() == l)
+                .map(|r| r.chamfer)
+                .collect();
+            (m, s, f64::from_bits(l), v.iter().sum::<f64>() / v.len() as f64)
+        })
+        .collect()
+}
+
+/// Markdown tables: mean Chamfer ×1e4 per method and level (with the per-level oracle-best classic setting), then
+/// mean F1 / F2 per outlier kind and method (with the best classic setting per kind).
+pub fn markdown(report: &QualityReport, options: &QualityOptions) -> String {
+    let means = mean_chamfer(report);
+    let levels = &options.noise_levels;
+    let mut s = String::new();
+    s.push_str(&format!(
+        "Mean Chamfer measure ×1e4 over {} shapes (unit diagonal; lower is better)\n\n",
+        options.shapes.len()
+    ));
+    s.push_str("| method | setting |");
+    for l in levels {
+        s.push_str(&format!(" {:.2}% |", l * 100.0));
+    }
+    s.push_str("\n|---|---|");
+    for _ in levels {
+        s.push_str("---:|");
+    }
+    s.push('\n');
+    let mut methods: Vec<(String, String)> = means.iter().map(|m| (m.0.clone(), m.1.clone())).collect();
+    methods.dedup();
+    let cell = |m: &str, st: &str, l: f64| means.iter().find(|x| x.0 == m && x.1 == st && x.2 == l).map(|x| x.3);
+    for (m, st) in &methods {
+        s.push_str(&format!("| {m} | {st} |"));
+        for &l in levels {
+            s.push_str(&cell(m, st, l).map_or(" – |".into(), |v| format!(" {:.3} |", v * 1e4)));
+        }
+        s.push('\n');
+    }
+    s.push_str("| **oracle-best classic** | per level |");
+    for &l in levels {
+        let best = means
+            .iter()
+            .filter(|x| x.2 == l && (x.0 == "jet" || x.0 == "bilateral"))
+            .min_by(|a, b| a.3.total_cmp(&b.3));
+        s.push_str(&best.map_or(" – |".into(), |b| format!(" {:.3} ({} {}) |", b.3 * 1e4, b.0, b.1)));
+    }
+    s.push_str("\n\n");
+    for kind in ["gaussian", "uniform"] {
+        s.push_str(&format!(
+            "Outliers ({:.0}%, {kind}): mean F1 / F2 over shapes, per added noise level\n\n",
+            options.outlier_fraction * 100.0
+        ));
+        s.push_str("| method | setting |");
+        for l in &options.outlier_noise_levels {
+            s.push_str(&format!(" noise {:.2}% |", l * 100.0));
+        }
+        s.push_str("\n|---|---|");
+        for _ in &options.outlier_noise_levels {
+            s.push_str("---:|");
+        }
+        s.push('\n');
+        let mut keys: Vec<(String, String)> = report
+            .outliers
+            .iter()
+            .filter(|r| r.kind == kind)
+            .map(|r| (r.method.clone(), r.setting.clone()))
+            .collect();
+        keys.dedup();
+        keys.sort();
+        keys.dedup();
+        let avg = |m: &str, st: &str, l: f64, f: fn(&OutlierRow) -> f64| {
+            let v: Vec<f64> = report
+                .outliers
+                .iter()
+                .filter(|r| r.kind == kind && r.method == m && r.setting == st && r.level == l)
+                .map(f)
+                .collect();
+            v.iter().sum::<f64>() / v.len().max(1) as f64
+        };
+        for (m, st) in &keys {
+            s.push_str(&format!("| {m} | {st} |"));
+            for &l in &options.outlier_noise_levels {
+                s.push_str(&format!(
+                    " {:.3} / {:.3} |",
+                    avg(m, st, l, |r| r.f1),
+                    avg(m, st, l, |r| r.f2)
+                ));
+            }
+            s.push('\n');
+        }
+        s.push_str("| **best classic (F1)** | per level |");
+        for &l in &options.outlier_noise_levels {
+            let best = keys
+                .iter()
+                .filter(|k| k.0 == "sor" || k.0 == "radius")
+                .max_by(|a, b| avg(&a.0, &a.1, l, |r| r.f1).total_cmp(&avg(&b.0, &b.1, l, |r| r.f1)));
+            s.push_str(&best.map_or(" – |".into(), |b| {
+                format!(
+                    " {:.3} / {:.3} ({} {}) |",
+                    avg(&b.0, &b.1, l, |r| r.f1),
+                    avg(&b.0, &b.1, l, |r| r.f2),
+                    b.0,
+                    b.1
+                )
+            }));
+        }
+        s.push_str("\n\n");
+        let after: Vec<&OutlierRow> = report
+            .outliers
+            .iter()
+            .filter(|r| r.kind == kind && r.chamfer_after.is_finite())
+            .collect();
+        if !after.is_empty() {
+            s.push_str(
+                "Outliers + noise, Chamfer ×1e4 after cleaning (SOR best setting then best jet, or a cleaner):\n\n",
+            );
+            let mut names: Vec<String> = after
+                .iter()
+                .map(|r| {
+                    if r.method == "sor" {
+                        "sor + best jet".to_string()
+                    } else {
+                        r.method.clone()
+                    }
+                })
+                .collect();
+            names.sort();
+            names.dedup();
+            for n in names {
+                s.push_str(&format!("- {n}:"));
+                for &l in &options.outlier_noise_levels {
+                    let v: Vec<f64> = after
+                        .iter()
+                        .filter(|r| {
+                            r.level == l
+                                && (if n == "sor + best jet" {
+                                    r.method == "sor"
+                                } else {
+                                    r.method == n
+                                })
+                        })
+                        .map(|r| r.chamfer_after)
+                        .collect();
+                    s.push_str(&format!(
+                        " {:.2}% → {:.3};",
+                        l * 100.0,
+                        v.iter().sum::<f64>() / v.len().max(1) as f64 * 1e4
+                    ));
+                }
+                s.push('\n');
+            }
+            s.push('\n');
+        }
+    }
+    s
+}
+
+/// CSV of every row (denoising, then outliers).
+pub fn csv(report: &QualityReport) -> String {
+    let mut s = String::from(
+        "table,shape,level,kind,method,setting,chamfer,rmsd,precision,recall,f1,f2,chamfer_after,seconds\n",
+    );
+    for r in &report.denoise {
+        s.push_str(&format!(
+            "denoise,{},{},,{},{},{:e},{:e},,,,,,{:.3}\n",
+            r.shape, r.level, r.method, r.setting, r.chamfer, r.rmsd, r.seconds
+        ));
+    }
+    for r in &report.outliers {
+        s.push_str(&format!(
+            "outliers,{},{},{},{},{},,,{:.6},{:.6},{:.6},{:.6},{:e},\n",
+            r.shape, r.level, r.kind, r.method, r.setting, r.precision, r.recall, r.f1, r.f2, r.chamfer_after
+        ));
+    }
+    s
+}

@@ -1,0 +1,237 @@
+//! Metrics against brute force and hand examples, corruption statistics, baselines on a noisy sphere.
+
+use pointclean_eval::baselines::{
+    bilateral_smooth, jet_smooth, radius_outliers, statistical_outliers, BilateralOptions,
+};
+use pointclean_eval::corrupt::{
+    add_directional_noise, add_gaussian_noise, noise_sigma, replace_with_outliers, sample_mesh, Normalisation,
+    OutlierKind,
+};
+use pointclean_eval::metrics::{closest_on_triangle, cloud_distances, outlier_scores, point_to_mesh};
+use pointclean_io::Mesh;
+use pointclean_spatial::SplitMix64;
+
+fn sphere(n: usize, seed: u64) -> Vec<[f64; 3]> {
+    let mut rng = SplitMix64::new(seed);
+    (0..n)
+        .map(|_| {
+            let (z, t) = (rng.uniform() * 2.0 - 1.0, rng.uniform() * std::f64::consts::TAU);
+            let r = (1.0 - z * z).sqrt();
+            [r * t.cos(), r * t.sin(), z]
+        })
+        .collect()
+}
+
+fn d2(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum()
+}
+
+#[test]
+fn chamfer_and_rmsd_equal_brute_force_and_a_hand_example() {
+    // Hand example: reference {(0,0,0), (1,0,0)} (diagonal 1), output {(0,0.1,0)}.
+    // to_ref = 0.01; to_out = mean(0.01, 1.01) = 0.51; chamfer = 0.52; rmsd = 0.1.
+    let r = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+    let o = [[0.0, 0.1, 0.0]];
+    let d = cloud_distances(&o, &r, None, 1);
+    assert!(
+        (d.chamfer - 0.52).abs() < 1e-12 && (d.rmsd - 0.1).abs() < 1e-12,
+        "{d:?}"
+    );
+    let a = sphere(700, 1);
+    let mut b = sphere(500, 2);
+    add_gaussian_noise(&mut b, 0.03, 3);
+    let diag2 = {
+        let bb = pointclean_spatial::Bounds::of(a.iter().copied()).unwrap();
+        bb.diagonal().powi(2)
+    };
+    let brute = |from: &[[f64; 3]], to: &[[f64; 3]]| {
+        from.iter()
+            .map(|p| to.iter().map(|q| d2(p, q)).fold(f64::INFINITY, f64::min))
+            .sum::<f64>()
+            / from.len() as f64
+    };
+    let want = (brute(&b, &a) + brute(&a, &b)) / diag2;
+    for t in [1, 2] {
+        let d = cloud_distances(&b, &a, None, t);
+        assert!(
+            (d.chamfer - want).abs() < 1e-12 * want.max(1.0),
+            "{} vs {want}",
+            d.chamfer
+        );
+        assert!((d.rmsd - (brute(&b, &a) / diag2).sqrt()).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn outlier_scores_match_a_hand_count() {
+    let truth = [true, true, true, false, false, false, false, false];
+    let pred = [true, true, false, true, false, false, false, false];
+    let s = outlier_scores(&truth, &pred);
+    assert_eq!(
+        (s.true_positives, s.false_positives, s.false_negatives, s.true_negatives),
+        (2, 1, 1, 4)
+    );
+    assert!((s.precision - 2.0 / 3.0).abs() < 1e-12 && (s.recall - 2.0 / 3.0).abs() < 1e-12);
+    assert!((s.f1 - 2.0 / 3.0).abs() < 1e-12);
+    assert!((s.f2 - 2.0 / 3.0).abs() < 1e-12);
+    let s = outlier_scores(&truth, &[true; 8]);
+    assert!((s.f2 - 5.0 * 0.375 / (4.0 * 0.375 + 1.0)).abs() < 1e-12);
+}
+
+#[test]
+fn point_to_mesh_equals_brute_force() {
+    let side = 12;
+    let mut mesh = Mesh::default();
+    for j in 0..=side {
+        for i in 0..=side {
+            let (x, y) = (i as f64 / side as f64, j as f64 / side as f64);
+            mesh.vertices.push([x, y, 0.1 * (6.0 * x).sin() * (5.0 * y).cos()]);
+        }
+    }
+    for j in 0..side as u32 {
+        for i in 0..side as u32 {
+            let v = |a: u32, b: u32| b * (side as u32 + 1) + a;
+            mesh.triangles.push([v(i, j), v(i + 1, j), v(i + 1, j + 1)]);
+            mesh.triangles.push([v(i, j), v(i + 1, j + 1), v(i, j + 1)]);
+        }
+    }
+    let mut rng = SplitMix64::new(4);
+    let pts: Vec<[f64; 3]> = (0..300)
+        .map(|_| {
+            [
+                rng.uniform() * 1.4 - 0.2,
+                rng.uniform() * 1.4 - 0.2,
+                rng.uniform() * 0.6 - 0.3,
+            ]
+        })
+        .collect();
+    let got = point_to_mesh(&pts, &mesh);
+    for (p, g) in pts.iter().zip(&got) {
+        let want = mesh
+            .triangles
+            .iter()
+            .map(|t| {
+                let q = closest_on_triangle(
+                    *p,
+                    mesh.vertices[t[0] as usize],
+                    mesh.vertices[t[1] as usize],
+                    mesh.vertices[t[2] as usize],
+                );
+                d2(p, &q).sqrt()
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!((g - want).abs() < 1e-12, "{g} vs {want}");
+    }
+    // Points sampled on the mesh are on it.
+    let on = sample_mesh(&mesh, 500, 1);
+    assert!(point_to_mesh(&on, &mesh).iter().all(|d| *d < 1e-12));
+}
+
+#[test]
+fn corruption_statistics_match_their_parameters() {
+    let mut clean = sphere(40_000, 5);
+    Normalisation::of(&clean).apply(&mut clean);
+    let b = pointclean_spatial::Bounds::of(clean.iter().copied()).unwrap();
+    assert!((b.diagonal() - 1.0).abs() < 1e-12);
+    for level in [0.0025, 0.01, 0.025] {
+        let sigma = noise_sigma(level, 1.0);
+        let mut noisy = clean.clone();
+        add_gaussian_noise(&mut noisy, sigma, 9);
+        let n = (noisy.len() * 3) as f64;
+        let d: Vec<f64> = noisy
+            .iter()
+            .zip(&clean)
+            .flat_map(|(a, b)| (0..3).map(move |k| a[k] - b[k]))
+            .collect();
+        let mean = d.iter().sum::<f64>() / n;
+        let sd = (d.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        assert!((sd - sigma).abs() / sigma < 0.01, "σ {sd} for {sigma}");
+        assert!(mean.abs() < 0.02 * sigma);
+        let rms = (noisy.iter().zip(&clean).map(|(a, b)| d2(a, b)).sum::<f64>() / noisy.len() as f64).sqrt();
+        assert!(
+            (rms - level).abs() / level < 0.01,
+            "RMS displacement {rms} for level {level}"
+        );
+        for kind in [OutlierKind::Gaussian, OutlierKind::Uniform] {
+            let mut pts = noisy.clone();
+            let labels = replace_with_outliers(&mut pts, &clean, 0.3, kind, sigma, 11);
+            assert_eq!(labels.iter().filter(|&&l| l).count(), 12_000);
+            let index = pointclean_spatial::PointIndex::new(&clean);
+            let mut near = Vec::new();
+            for (p, &l) in pts.iter().zip(&labels) {
+                if l && kind == OutlierKind::Gaussian {
+                    index.knn(p, 1, None, &mut near);
+                    assert!(near[0].dist2.sqrt() > sigma, "an outlier closer than σ to the surface");
+                }
+                if l && kind == OutlierKind::Uniform {
+                    assert!((0..3).all(|k| p[k] >= b.min[k] - 0.1 * (b.max[k] - b.min[k]) - 1e-12
+                        && p[k] <= b.max[k] + 0.1 * (b.max[k] - b.min[k]) + 1e-12));
+                }
+            }
+            // Unlabelled points are untouched.
+            assert!(pts.iter().zip(&noisy).zip(&labels).all(|((a, b), &l)| l || a == b));
+            // Same seed, same file.
+            let mut again = noisy.clone();
+            assert_eq!(replace_with_outliers(&mut again, &clean, 0.3, kind, sigma, 11), labels);
+            assert!(again == pts);
+        }
+    }
+    // Directional noise: σ along the direction and across it.
+    let mut pts = vec![[0.0; 3]; 50_000];
+    add_directional_noise(&mut pts, [0.0, 0.0, 2.0], 0.02, 0.005, 3);
+    let sd = |k: usize| (pts.iter().map(|p| p[k] * p[k]).sum::<f64>() / pts.len() as f64).sqrt();
+    assert!((sd(2) - 0.02).abs() < 0.0005 && (sd(0) - 0.005).abs() < 0.0002 && (sd(1) - 0.005).abs() < 0.0002);
+}
+
+#[test]
+fn mesh_sampling_is_uniform_by_area() {
+    // Two triangles, areas 1/2 and 3/2 (ratio 3).
+    let mesh = Mesh {
+        vertices: vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [5.0, 0.0, 0.0],
+            [8.0, 0.0, 0.0],
+            [5.0, 1.0, 0.0],
+        ],
+        triangles: vec![[0, 1, 2], [3, 4, 5]],
+    };
+    let pts = sample_mesh(&mesh, 40_000, 2);
+    let big = pts.iter().filter(|p| p[0] >= 4.0).count() as f64;
+    assert!((big / 40_000.0 - 0.75).abs() < 0.01, "{big}");
+    assert!(pts
+        .iter()
+        .all(|p| (p[0] <= 1.0 && p[0] + p[1] <= 1.0 + 1e-12)
+            || (p[0] >= 5.0 && (p[0] - 5.0) / 3.0 + p[1] <= 1.0 + 1e-12)));
+    assert_eq!(sample_mesh(&mesh, 100, 9), sample_mesh(&mesh, 100, 9));
+}
+
+#[test]
+fn baselines_improve_a_noisy_sphere() {
+    let clean = sphere(20_000, 6);
+    let mut noisy = clean.clone();
+    add_gaussian_noise(&mut noisy, noise_sigma(0.01, 2.0 * 3f64.sqrt()), 7);
+    let before = cloud_distances(&noisy, &clean, None, 2).chamfer;
+    for k in [24, 64] {
+        let after = cloud_distances(&jet_smooth(&noisy, k, 2), &clean, None, 2).chamfer;
+        assert!(after < 0.6 * before, "jet k{k}: {after:e} vs {before:e}");
+    }
+    let after = cloud_distances(
+        &bilateral_smooth(&noisy, &BilateralOptions::default(), 2),
+        &clean,
+        None,
+        2,
+    )
+    .chamfer;
+    assert!(after < 0.8 * before, "bilateral: {after:e} vs {before:e}");
+    // Thread count does not change results.
+    assert!(jet_smooth(&noisy, 24, 1) == jet_smooth(&noisy, 24, 3));
+    // Outliers: uniform in the box, 10%.
+    let mut pts = noisy.clone();
+    let labels = replace_with_outliers(&mut pts, &clean, 0.1, OutlierKind::Uniform, 0.0, 8);
+    let sor = outlier_scores(&labels, &statistical_outliers(&pts, 8, 1.0, 2));
+    assert!(sor.f1 > 0.6, "SOR {sor:?}");
+    let ror = outlier_scores(&labels, &radius_outliers(&pts, 0.08, 4, 2));
+    assert!(ror.f1 > 0.6, "radius {ror:?}");
+}

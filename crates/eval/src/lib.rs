@@ -29,7 +29,6 @@
 //! assert!(d.chamfer > 0.0 && d.rmsd < 0.02);
 //! ```
 #![deny(missing_docs)]
-#![allow(clippy::needless_range_loop)]
 
 pub mod baselines;
 pub mod corrupt;

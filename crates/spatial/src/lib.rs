@@ -27,8 +27,6 @@
 //! assert!(batch.xyz.iter().all(|v| v.abs() <= 1.0)); // centred and scaled by the radius
 //! ```
 #![deny(missing_docs)]
-// Geometry indexes axes 0..3 of several arrays at once; iterator chains would read worse.
-#![allow(clippy::needless_range_loop)]
 
 mod cloud;
 mod error;

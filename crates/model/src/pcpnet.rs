@@ -1,0 +1,451 @@
+//! PCPNet-style networks on local patches (PointCleanNet §4, after Guerrero et al.'s PCPNet): one architecture for
+//! both stages, an outlier classifier `g` (one probability per patch centre, or per patch point) and a denoiser
+//! `f` (one displacement).
+//!
+//! Input: patches `[B, N, 3]` centred on their point and divided by the radius (`pointclean-spatial` cuts them).
+//! A quaternion STN rotates each patch to a canonical frame (the network sees `x·R`), per-point residual MLPs and a
+//! feature STN follow, max (or sum) pooling makes a patch feature, and a head predicts. Displacements are rotated
+//! back by `Rᵀ`; the caller multiplies them by the radius.
+//!
+//! Deviations from the reference code, on purpose:
+//! - the last layer of every head (and of both STNs) is linear: the reference ends every block in a ReLU, so its
+//!   displacements could not be negative; the outlier output is a sigmoid;
+//! - a `dense` head (the paper's future-work item ii) predicts for every point of the patch from its per-point
+//!   feature concatenated with the pooled feature, so far fewer patches than points are needed;
+//! - weights are initialised from a seed (candle's CPU generator cannot be seeded), so training is reproducible.
+
+use candle_core::{DType, Device, Module, ModuleT, Result, Tensor};
+use candle_nn::{BatchNorm, BatchNormConfig, Linear, VarBuilder, VarMap};
+use serde::{Deserialize, Serialize};
+
+/// Which network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    /// Outlier probability (1 output, sigmoid).
+    Outliers,
+    /// Displacement (3 outputs, in patch units, rotated back).
+    Denoise,
+}
+
+/// What the head predicts for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Head {
+    /// The patch's centre point only (the paper).
+    Center,
+    /// Every point of the patch.
+    Dense,
+}
+
+/// Symmetric function over the patch's points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pooling {
+    /// Max (the reference).
+    Max,
+    /// Sum.
+    Sum,
+}
+
+/// Architecture hyper-parameters (stored next to the weights).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Config {
+    /// Preset name (`paper`, `fast`, ...).
+    pub preset: String,
+    /// Which network.
+    pub stage: Stage,
+    /// What the head predicts for.
+    pub head: Head,
+    /// Points per patch N.
+    pub points: usize,
+    /// Quaternion STN: (per-point widths, FC widths), or `None` for no STN.
+    pub qstn: Option<(Vec<usize>, Vec<usize>)>,
+    /// Feature STN on the first features: (per-point widths, FC widths).
+    pub fstn: Option<(Vec<usize>, Vec<usize>)>,
+    /// Per-point widths before the feature STN (the last is the per-point "local" feature).
+    pub local: Vec<usize>,
+    /// Per-point widths after it (the last is the pooled width).
+    pub global: Vec<usize>,
+    /// Head widths before the final linear layer.
+    pub head_widths: Vec<usize>,
+    /// Pooling.
+    pub pooling: Pooling,
+    /// BatchNorm momentum of the running statistics (the reference's 0.01).
+    pub bn_momentum: f64,
+}
+
+impl Config {
+    /// The reference architecture, exactly: 500 points, QSTN 3→64→128→1024 / 1024→512→256→4, ResBlocks 3→64→64,
+    /// feature STN 64→64→128→1024 / 1024→512→256→64², ResBlocks 64→64→128→1024, max pooling, head
+    /// 1024→512→256→out (~28M parameters per stage with the centre head).
+    pub fn paper(stage: Stage, head: Head) -> Config {
+        Config {
+            preset: "paper".into(),
+            stage,
+            head,
+            points: 500,
+            qstn: Some((vec![64, 128, 1024], vec![512, 256])),
+            fstn: Some((vec![64, 128, 1024], vec![512, 256])),
+            local: vec![64, 64],
+            global: vec![64, 128, 1024],
+            head_widths: vec![512, 256],
+            pooling: Pooling::Max,
+            bn_momentum: 0.01,
+        }
+    }
+
+    /// A CPU-sized network: 128 points, a narrow QSTN, no feature STN, widths 32-64-128.
+    pub fn fast(stage: Stage, head: Head) -> Config {
+        Config {
+            preset: "fast".into(),
+            stage,
+            head,
+            points: 128,
+            qstn: Some((vec![32, 64, 128], vec![64])),
+            fstn: None,
+            local: vec![32, 32],
+            global: vec![64, 128],
+            head_widths: vec![64, 32],
+            pooling: Pooling::Max,
+            bn_momentum: 0.01,
+        }
+    }
+
+    /// A network small enough for unit tests.
+    pub fn tiny(stage: Stage, head: Head) -> Config {
+        Config {
+            preset: "tiny".into(),
+            stage,
+            head,
+            points: 16,
+            qstn: Some((vec![8, 16], vec![8])),
+            fstn: Some((vec![8], vec![8])),
+            local: vec![8],
+            global: vec![16],
+            head_widths: vec![8],
+            pooling: Pooling::Max,
+            bn_momentum: 0.01,
+        }
+    }
+
+    /// Outputs per prediction.
+    pub fn outputs(&self) -> usize {
+        match self.stage {
+            Stage::Outliers => 1,
+            Stage::Denoise => 3,
+        }
+    }
+}
+
+fn bn(c: usize, momentum: f64, vb: VarBuilder) -> Result<BatchNorm> {
+    candle_nn::batch_norm(
+        c,
+        BatchNormConfig {
+            eps: 1e-5,
+            remove_mean: true,
+            affine: true,
+            momentum,
+        },
+        vb,
+    )
+}
+
+/// l1 → BN → ReLU → l2 → BN, plus a shortcut (identity, or linear + BN when widths differ), then ReLU; over rows.
+#[derive(Debug, Clone)]
+struct ResBlock {
+    l1: Linear,
+    bn1: BatchNorm,
+    l2: Linear,
+    bn2: BatchNorm,
+    shortcut: Option<(Linear, BatchNorm)>,
+}
+
+impl ResBlock {
+    fn new(cin: usize, cout: usize, momentum: f64, vb: VarBuilder) -> Result<ResBlock> {
+        let shortcut = if cin == cout {
+            None
+        } else {
+            Some((
+                candle_nn::linear(cin, cout, vb.pp("ls"))?,
+                bn(cout, momentum, vb.pp("bns"))?,
+            ))
+        };
+        Ok(ResBlock {
+            l1: candle_nn::linear(cin, cout, vb.pp("l1"))?,
+            bn1: bn(cout, momentum, vb.pp("bn1"))?,
+            l2: candle_nn::linear(cout, cout, vb.pp("l2"))?,
+            bn2: bn(cout, momentum, vb.pp("bn2"))?,
+            shortcut,
+        })
+    }
+
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let h = self.bn1.forward_t(&self.l1.forward(x)?, train)?.relu()?;
+        let h = self.bn2.forward_t(&self.l2.forward(&h)?, train)?;
+        let s = match &self.shortcut {
+            Some((l, b)) => b.forward_t(&l.forward(x)?, train)?,
+            None => x.clone(),
+        };
+        (h + s)?.relu()
+    }
+}
+
+/// A chain of ResBlocks from `cin` through `widths`.
+#[derive(Debug, Clone)]
+struct Mlp(Vec<ResBlock>);
+
+impl Mlp {
+    fn new(cin: usize, widths: &[usize], momentum: f64, vb: VarBuilder) -> Result<Mlp> {
+        let mut c = cin;
+        let mut blocks = Vec::new();
+        for (i, &w) in widths.iter().enumerate() {
+            blocks.push(ResBlock::new(c, w, momentum, vb.pp(i.to_string()))?);
+            c = w;
+        }
+        Ok(Mlp(blocks))
+    }
+
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let mut h = x.clone();
+        for b in &self.0 {
+            h = b.forward_t(&h, train)?;
+        }
+        Ok(h)
+    }
+}
+
+fn pool(x: &Tensor, pooling: Pooling) -> Result<Tensor> {
+    match pooling {
+        Pooling::Max => x.max(1),
+        Pooling::Sum => x.sum(1),
+    }
+}
+
+/// A spatial transformer: per-point MLP, pooling, FC MLP, a linear layer to `out` values plus `bias`.
+#[derive(Debug, Clone)]
+struct Stn {
+    point: Mlp,
+    fc: Mlp,
+    out: Linear,
+    pooling: Pooling,
+}
+
+impl Stn {
+    fn new(cin: usize, widths: &(Vec<usize>, Vec<usize>), out: usize, cfg: &Config, vb: VarBuilder) -> Result<Stn> {
+        let pw = *widths.0.last().unwrap_or(&cin);
+        let fw = *widths.1.last().unwrap_or(&pw);
+        Ok(Stn {
+            point: Mlp::new(cin, &widths.0, cfg.bn_momentum, vb.pp("point"))?,
+            fc: Mlp::new(pw, &widths.1, cfg.bn_momentum, vb.pp("fc"))?,
+            out: candle_nn::linear(fw, out, vb.pp("out"))?,
+            pooling: cfg.pooling,
+        })
+    }
+
+    /// `x`: `[B·N, C]` rows of B patches; returns `[B, out]`.
+    fn forward_t(&self, x: &Tensor, b: usize, train: bool) -> Result<Tensor> {
+        let h = self.point.forward_t(x, train)?;
+        let c = h.dim(1)?;
+        let g = pool(&h.reshape((b, (), c))?, self.pooling)?;
+        self.out.forward(&self.fc.forward_t(&g, train)?)
+    }
+}
+
+/// Rotation matrices `[B, 3, 3]` of quaternions `[B, 4]` (w, x, y, z), with s = 2/|q|² (no normalisation needed).
+pub fn quaternion_to_rotation(q: &Tensor) -> Result<Tensor> {
+    let c = |i: usize| q.narrow(1, i, 1);
+    let (w, x, y, z) = (c(0)?, c(1)?, c(2)?, c(3)?);
+    let s = (q.sqr()?.sum_keepdim(1)?.recip()? * 2.0)?;
+    let one = Tensor::ones_like(&w)?;
+    let m = |a: &Tensor, b: &Tensor| a.mul(b);
+    let r00 = (&one - (m(&y, &y)? + m(&z, &z)?)?.mul(&s)?)?;
+    let r01 = (m(&x, &y)? - m(&z, &w)?)?.mul(&s)?;
+    let r02 = (m(&x, &z)? + m(&y, &w)?)?.mul(&s)?;
+    let r10 = (m(&x, &y)? + m(&z, &w)?)?.mul(&s)?;
+    let r11 = (&one - (m(&x, &x)? + m(&z, &z)?)?.mul(&s)?)?;
+    let r12 = (m(&y, &z)? - m(&x, &w)?)?.mul(&s)?;
+    let r20 = (m(&x, &z)? - m(&y, &w)?)?.mul(&s)?;
+    let r21 = (m(&y, &z)? + m(&x, &w)?)?.mul(&s)?;
+    let r22 = (&one - (m(&x, &x)? + m(&y, &y)?)?.mul(&s)?)?;
+    Tensor::cat(&[r00, r01, r02, r10, r11, r12, r20, r21, r22], 1)?.reshape(((), 3, 3))
+}
+
+/// What a forward pass returns.
+#[derive(Debug, Clone)]
+pub struct Output {
+    /// `[B, out]` (centre head) or `[B, N, out]` (dense head): probabilities or displacements in patch units.
+    pub prediction: Tensor,
+    /// `[B, 3, 3]` canonical-frame rotations (identity without a QSTN).
+    pub rotation: Tensor,
+    /// `[B, C]` pooled patch features.
+    pub pooled: Tensor,
+}
+
+/// One PointCleanNet network (outlier classifier or denoiser).
+#[derive(Debug, Clone)]
+pub struct PcpNet {
+    config: Config,
+    qstn: Option<Stn>,
+    local: Mlp,
+    fstn: Option<Stn>,
+    global: Mlp,
+    head: Mlp,
+    out: Linear,
+}
+
+impl PcpNet {
+    /// Builds the network; weights come from `vb` (a [`VarMap`] for training, safetensors for inference).
+    pub fn new(config: &Config, vb: VarBuilder) -> Result<PcpNet> {
+        let m = config.bn_momentum;
+        let local_w = *config.local.last().unwrap_or(&3);
+        let global_w = *config.global.last().unwrap_or(&local_w);
+        let head_in = match config.head {
+            Head::Center => global_w,
+            Head::Dense => global_w + local_w,
+        };
+        let head_w = *config.head_widths.last().unwrap_or(&head_in);
+        Ok(PcpNet {
+            qstn: config
+                .qstn
+                .as_ref()
+                .map(|w| Stn::new(3, w, 4, config, vb.pp("qstn")))
+                .transpose()?,
+            local: Mlp::new(3, &config.local, m, vb.pp("local"))?,
+            fstn: config
+                .fstn
+                .as_ref()
+                .map(|w| Stn::new(local_w, w, local_w * local_w, config, vb.pp("fstn")))
+                .transpose()?,
+            global: Mlp::new(local_w, &config.global, m, vb.pp("global"))?,
+            head: Mlp::new(head_in, &config.head_widths, m, vb.pp("head"))?,
+            out: candle_nn::linear(head_w, config.outputs(), vb.pp("out"))?,
+            config: config.clone(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Runs `patches` (`[B, N, 3]`, f32) in training (`train`, batch statistics) or inference mode.
+    pub fn forward_t(&self, patches: &Tensor, train: bool) -> Result<Output> {
+        let (b, n, _) = patches.dims3()?;
+        let dev = patches.device();
+        let rows = patches.reshape((b * n, 3))?;
+        let (x, rotation) = match &self.qstn {
+            Some(stn) => {
+                let identity = Tensor::new(&[1f32, 0., 0., 0.], dev)?.unsqueeze(0)?;
+                let q = stn.forward_t(&rows, b, train)?.broadcast_add(&identity)?;
+                let r = quaternion_to_rotation(&q)?;
+                (patches.matmul(&r)?, r)
+            }
+            None => (
+                patches.clone(),
+                Tensor::eye(3, DType::F32, dev)?.unsqueeze(0)?.repeat((b, 1, 1))?,
+            ),
+        };
+        let mut local = self.local.forward_t(&x.reshape((b * n, 3))?, train)?;
+        let c = local.dim(1)?;
+        if let Some(stn) = &self.fstn {
+            let eye = Tensor::eye(c, DType::F32, dev)?.reshape((1, c * c))?;
+            let t = stn
+                .forward_t(&local, b, train)?
+                .broadcast_add(&eye)?
+                .reshape((b, c, c))?;
+            local = local.reshape((b, n, c))?.matmul(&t)?.reshape((b * n, c))?;
+        }
+        let g = self.global.forward_t(&local, train)?;
+        let gc = g.dim(1)?;
+        let pooled = pool(&g.reshape((b, n, gc))?, self.config.pooling)?;
+        let head_in = match self.config.head {
+            Head::Center => pooled.clone(),
+            Head::Dense => {
+                let spread = pooled.unsqueeze(1)?.broadcast_as((b, n, gc))?.reshape((b * n, gc))?;
+                Tensor::cat(&[&local, &spread], 1)?
+            }
+        };
+        let mut y = self.out.forward(&self.head.forward_t(&head_in, train)?)?;
+        if self.config.head == Head::Dense {
+            y = y.reshape((b, n, self.config.outputs()))?;
+        }
+        let prediction = match self.config.stage {
+            Stage::Outliers => candle_nn::ops::sigmoid(&y)?,
+            Stage::Denoise => {
+                // Back from the canonical frame: x' = x·R, so d = d'·Rᵀ.
+                let rt = rotation.transpose(1, 2)?.contiguous()?;
+                match self.config.head {
+                    Head::Center => y.unsqueeze(1)?.matmul(&rt)?.squeeze(1)?,
+                    Head::Dense => y.matmul(&rt)?,
+                }
+            }
+        };
+        Ok(Output {
+            prediction,
+            rotation,
+            pooled,
+        })
+    }
+}
+
+/// Replaces every variable of `varmap` with values drawn from `seed`, in name order: linear weights Kaiming-normal
+/// (std √2/√fan_in), linear biases uniform ±1/√fan_in, BatchNorm weights 1, biases and running means 0, running
+/// variances 1; and the last linear layer of each STN zero, so that it starts at the identity.
+pub fn init_weights(varmap: &VarMap, seed: u64) -> Result<()> {
+    let data = varmap.data().lock().expect("varmap lock");
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut rng = pointclean_spatial::SplitMix64::new(seed);
+    for name in names {
+        let var = &data[name];
+        let shape = var.shape().clone();
+        let n = shape.elem_count();
+        let is_bn = name.split('.').any(|p| p.starts_with("bn"));
+        let is_stn_out = (name.starts_with("qstn.out") || name.starts_with("fstn.out")) && !is_bn;
+        let fan_in = if shape.dims().len() == 2 { shape.dims()[1] } else { 0 };
+        let values: Vec<f32> = if is_stn_out {
+            vec![0.0; n]
+        } else if name.ends_with("running_var") {
+            vec![1.0; n]
+        } else if name.ends_with("running_mean") {
+            vec![0.0; n]
+        } else if is_bn {
+            vec![if name.ends_with("weight") { 1.0 } else { 0.0 }; n]
+        } else if name.ends_with("weight") {
+            let std = (2.0 / fan_in.max(1) as f64).sqrt();
+            (0..n)
+                .map(|_| {
+                    let (u1, u2) = (1.0 - rng.uniform(), rng.uniform());
+                    (std * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+                })
+                .collect()
+        } else {
+            // A linear bias: its layer's fan-in is the weight's second dimension.
+            let wname = name.trim_end_matches("bias").to_string() + "weight";
+            let fan = data.get(&wname).map_or(1, |w| w.dims().get(1).copied().unwrap_or(1));
+            let bound = 1.0 / (fan as f64).sqrt();
+            (0..n).map(|_| ((rng.uniform() * 2.0 - 1.0) * bound) as f32).collect()
+        };
+        var.set(&Tensor::from_vec(values, shape, var.device())?)?;
+    }
+    Ok(())
+}
+
+/// A network with fresh, seeded weights, and the [`VarMap`] that holds them (for training or saving).
+pub fn fresh(config: &Config, seed: u64, device: &Device) -> Result<(PcpNet, VarMap)> {
+    let varmap = VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
+    let net = PcpNet::new(config, vb)?;
+    init_weights(&varmap, seed)?;
+    Ok((net, varmap))
+}
+
+/// Number of trainable values (BatchNorm running statistics excluded).
+pub fn parameter_count(varmap: &VarMap) -> usize {
+    let data = varmap.data().lock().expect("varmap lock");
+    data.iter()
+        .filter(|(k, _)| !k.contains("running_"))
+        .map(|(_, v)| v.elem_count())
+        .sum()
+}

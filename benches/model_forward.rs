@@ -1,0 +1,108 @@
+//! Forward throughput of each preset and head in inference mode, the FLOPs it does, and what candle's matmul
+//! reaches on the largest layer shape. `cargo bench -p pointclean-model --bench model_forward`; medians of 5.
+
+use std::time::Instant;
+
+use candle_core::{DType, Device, Tensor};
+use pointclean_model::{fresh, Config, Head, Stage};
+
+/// Multiply-adds ×2 of the linear layers for one patch (BatchNorm, ReLU and pooling not counted).
+fn flops_per_patch(c: &Config) -> f64 {
+    let n = c.points as f64;
+    let rb = |i: usize, o: usize| ((i * o + o * o + if i == o { 0 } else { i * o }) as f64) * 2.0;
+    let chain =
+        |c0: usize, ws: &[usize], rows: f64| ws.iter().fold((c0, 0.0), |(ci, f), &w| (w, f + rb(ci, w) * rows)).1;
+    let stn = |c0: usize, w: &(Vec<usize>, Vec<usize>), out: usize| {
+        let pw = *w.0.last().unwrap();
+        let fw = *w.1.last().unwrap_or(&pw);
+        chain(c0, &w.0, n) + chain(pw, &w.1, 1.0) + (2 * fw * out) as f64
+    };
+    let lw = *c.local.last().unwrap();
+    let gw = *c.global.last().unwrap();
+    let mut f = chain(3, &c.local, n) + chain(lw, &c.global, n);
+    if let Some(w) = &c.qstn {
+        f += stn(3, w, 4) + 2.0 * 9.0 * n;
+    }
+    if let Some(w) = &c.fstn {
+        f += stn(lw, w, lw * lw) + 2.0 * (lw * lw) as f64 * n;
+    }
+    let hw = *c.head_widths.last().unwrap();
+    f += match c.head {
+        Head::Center => chain(gw, &c.head_widths, 1.0) + (2 * hw * c.outputs()) as f64,
+        Head::Dense => (chain(gw + lw, &c.head_widths, 1.0) + (2 * hw * c.outputs()) as f64) * n,
+    };
+    f
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    let dev = Device::Cpu;
+    println!(
+        "forward, inference mode, {} threads (candle CPU), medians of 5:",
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    for (config, batch) in [
+        (Config::paper(Stage::Denoise, Head::Center), 32),
+        (Config::fast(Stage::Denoise, Head::Center), 256),
+        (Config::fast(Stage::Denoise, Head::Dense), 256),
+        (Config::fast(Stage::Outliers, Head::Dense), 256),
+    ] {
+        let (net, _) = fresh(&config, 1, &dev).unwrap();
+        let x = Tensor::randn(0f32, 0.5, (batch, config.points, 3), &dev).unwrap();
+        net.forward_t(&x, false).unwrap();
+        let secs = median(
+            (0..5)
+                .map(|_| {
+                    let t = Instant::now();
+                    let y = net.forward_t(&x, false).unwrap();
+                    y.prediction.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                    t.elapsed().as_secs_f64()
+                })
+                .collect(),
+        );
+        let pps = batch as f64 / secs;
+        let gflops = flops_per_patch(&config) * pps / 1e9;
+        let per_point = match config.head {
+            Head::Center => "1 prediction/patch".to_string(),
+            Head::Dense => format!("{} predictions/patch", config.points),
+        };
+        println!(
+            "  {:<6} {:?} {:?} N={:<3} B={batch:<4} {:>9.0} patches/s  {:>6.1} GFLOP/s  ({per_point}, {:.2} MFLOP/patch)",
+            config.preset, config.stage, config.head, config.points, pps, gflops, flops_per_patch(&config) / 1e6
+        );
+    }
+    // What the matmul itself reaches on shapes the networks use.
+    for (m, k, n) in [
+        (16_000usize, 1024usize, 1024usize),
+        (32_768, 64, 128),
+        (32_768, 128, 128),
+    ] {
+        let a = Tensor::randn(0f32, 1.0, (m, k), &dev).unwrap();
+        let b = Tensor::randn(0f32, 1.0, (k, n), &dev).unwrap();
+        a.matmul(&b).unwrap();
+        let secs = median(
+            (0..5)
+                .map(|_| {
+                    let t = Instant::now();
+                    let c = a.matmul(&b).unwrap();
+                    let _ = c
+                        .sum_all()
+                        .unwrap()
+                        .to_dtype(DType::F32)
+                        .unwrap()
+                        .to_scalar::<f32>()
+                        .unwrap();
+                    t.elapsed().as_secs_f64()
+                })
+                .collect(),
+        );
+        println!(
+            "  matmul [{m}×{k}]·[{k}×{n}]: {:.1} GFLOP/s",
+            2.0 * (m * k * n) as f64 / secs / 1e9
+        );
+    }
+}

@@ -86,23 +86,9 @@ pub fn chamfer_vs_noise(report: &QualityReport, path: &Path) -> std::io::Result<
 pub fn outlier_scores(report: &QualityReport, path: &Path) -> std::io::Result<()> {
     let mut bars: Vec<(String, f64, f64)> = Vec::new();
     for kind in ["gaussian", "uniform"] {
-        let mut keys: Vec<(String, String)> = report
-            .outliers
-            .iter()
-            .filter(|r| r.kind == kind)
-            .map(|r| (r.method.clone(), r.setting.clone()))
-            .collect();
-        keys.sort();
-        keys.dedup();
-        let mean = |m: &str, s: &str, f: fn(&crate::quality::OutlierRow) -> f64| {
-            let v: Vec<f64> = report
-                .outliers
-                .iter()
-                .filter(|r| r.kind == kind && r.method == m && r.setting == s)
-                .map(f)
-                .collect();
-            v.iter().sum::<f64>() / v.len().max(1) as f64
-        };
+        let keys = report.outlier_settings(kind);
+        let mean =
+            |m: &str, s: &str, f: fn(&crate::quality::OutlierRow) -> f64| report.outlier_mean(kind, m, s, None, f);
         let mut families: Vec<String> = keys.iter().map(|k| k.0.clone()).collect();
         families.dedup();
         for fam in families {

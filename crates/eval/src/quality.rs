@@ -111,6 +111,41 @@ pub struct QualityReport {
     pub outliers: Vec<OutlierRow>,
 }
 
+impl QualityReport {
+    /// The (method, setting) pairs measured on outliers of `kind`, sorted.
+    pub fn outlier_settings(&self, kind: &str) -> Vec<(String, String)> {
+        let mut keys: Vec<(String, String)> = self
+            .outliers
+            .iter()
+            .filter(|r| r.kind == kind)
+            .map(|r| (r.method.clone(), r.setting.clone()))
+            .collect();
+        keys.sort();
+        keys.dedup();
+        keys
+    }
+
+    /// Mean of `metric` over shapes for one outlier kind, method and setting, at one noise `level` (all if `None`).
+    pub fn outlier_mean(
+        &self,
+        kind: &str,
+        method: &str,
+        setting: &str,
+        level: Option<f64>,
+        metric: fn(&OutlierRow) -> f64,
+    ) -> f64 {
+        let v: Vec<f64> = self
+            .outliers
+            .iter()
+            .filter(|r| {
+                r.kind == kind && r.method == method && r.setting == setting && level.is_none_or(|l| r.level == l)
+            })
+            .map(metric)
+            .collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    }
+}
+
 fn stem(p: &Path) -> String {
     p.file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -377,24 +412,8 @@ pub fn markdown(report: &QualityReport, options: &QualityOptions) -> String {
             s.push_str("---:|");
         }
         s.push('\n');
-        let mut keys: Vec<(String, String)> = report
-            .outliers
-            .iter()
-            .filter(|r| r.kind == kind)
-            .map(|r| (r.method.clone(), r.setting.clone()))
-            .collect();
-        keys.dedup();
-        keys.sort();
-        keys.dedup();
-        let avg = |m: &str, st: &str, l: f64, f: fn(&OutlierRow) -> f64| {
-            let v: Vec<f64> = report
-                .outliers
-                .iter()
-                .filter(|r| r.kind == kind && r.method == m && r.setting == st && r.level == l)
-                .map(f)
-                .collect();
-            v.iter().sum::<f64>() / v.len().max(1) as f64
-        };
+        let keys = report.outlier_settings(kind);
+        let avg = |m: &str, st: &str, l: f64, f: fn(&OutlierRow) -> f64| report.outlier_mean(kind, m, st, Some(l), f);
         for (m, st) in &keys {
             s.push_str(&format!("| {m} | {st} |"));
             for &l in &options.outlier_noise_levels {

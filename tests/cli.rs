@@ -321,3 +321,38 @@ fn corrupt_samples_meshes_uniformly() {
         .iter()
         .all(|p| p[2] == 0.0 && (0.0..=2.0).contains(&p[0]) && (0.0..=1.0).contains(&p[1])));
 }
+
+#[test]
+fn train_writes_a_loadable_model_and_refuses_test_shapes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let shape = tmp.path().join("ball.xyz");
+    write_sphere(&shape, 3000);
+    let mesh = tmp.path().join("quad.obj");
+    std::fs::write(&mesh, "v 0 0 0\nv 2 0 0\nv 2 1 0\nv 0 1 0\nf 1 2 3 4\n").unwrap();
+    let out = tmp.path().join("run");
+    let config = serde_json::json!({
+        "preset": "tiny", "stage": "denoise", "head": "center",
+        "shapes": [shape, mesh], "validation": [shape], "mesh_points": 3000,
+        "noise_levels": [0.01],
+        "options": { "epochs": 2, "batch": 16, "patches_per_example": 32, "optimizer": {"kind": "sgd", "lr": 0.01, "momentum": 0.9},
+                     "denoise_loss": "nearest_clean", "alpha": 0.99, "seed": 3, "early_stop": null, "threads": 1 },
+        "out": out,
+    });
+    let cfg = tmp.path().join("train.json");
+    std::fs::write(&cfg, serde_json::to_string(&config).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("2 epochs"), "{}", stderr(&o));
+    let model: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("model.json")).unwrap()).unwrap();
+    assert_eq!(model["config"]["preset"], "tiny");
+    assert_eq!(model["training"]["radius"], "relative:0.05");
+    assert!(out.join("model.safetensors").exists());
+    // A test shape in the list is refused before anything is trained.
+    let test_shape = tmp.path().join("dragon100k.xyz");
+    std::fs::copy(&shape, &test_shape).unwrap();
+    let mut bad = config.clone();
+    bad["shapes"] = serde_json::json!([test_shape]);
+    std::fs::write(&cfg, serde_json::to_string(&bad).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert_one_line_error(&o, "dragon100k.xyz: one of the paper's test shapes");
+}

@@ -5,6 +5,7 @@ mod convert;
 mod evaluate;
 mod info;
 mod progress;
+mod training;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -113,6 +114,17 @@ enum Command {
         /// Worker threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
+    },
+    /// Train one network (outliers or denoising) from a JSON configuration; see docs/TRAINING.md.
+    Train {
+        /// The configuration file.
+        config: PathBuf,
+        /// Continue from the checkpoint in the output directory.
+        #[arg(long)]
+        resume: bool,
+        /// Output directory, overriding the configuration's `out`.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Benchmarks.
     Bench {
@@ -246,6 +258,7 @@ fn main() -> ExitCode {
             json,
             threads,
         }),
+        Command::Train { config, resume, out } => training::run(&config, resume, out),
         Command::Bench {
             what:
                 BenchCommand::Quality {

@@ -1,5 +1,6 @@
 //! The networks: PointCleanNet's PCPNet-style outlier classifier and denoiser in candle, their presets
-//! ([`Config::paper`], [`Config::fast`]), the paper's losses, and (with the training issue) their training.
+//! ([`Config::paper`], [`Config::fast`]), the paper's losses, their training ([`train`]) and weights on disk
+//! ([`ModelFile`]: safetensors + JSON).
 //!
 //! Tensors in, tensors out: patches `[B, N, 3]` (cut by `pointclean-spatial`) go in; probabilities or displacements
 //! in patch units come out. This crate does no file I/O beyond weights.
@@ -15,9 +16,14 @@
 //! ```
 #![deny(missing_docs)]
 
+mod error;
 pub mod loss;
 mod pcpnet;
+pub mod train;
+mod weights;
 
+pub use error::{Error, Result};
 pub use pcpnet::{
     fresh, init_weights, parameter_count, quaternion_to_rotation, Config, Head, Output, PcpNet, Pooling, Stage,
 };
+pub use weights::{ModelFile, TrainingInfo, FORMAT_VERSION};

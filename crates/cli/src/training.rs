@@ -1,0 +1,401 @@
+//! `pointclean train CONFIG.json`: train one network on clean shapes corrupted on the fly (or on the user's own
+//! noisy/clean pairs), with a progress bar, validation each epoch, checkpoints and resume.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use pointclean_eval::corrupt::{self, Normalisation, OutlierKind};
+use pointclean_model::train::{train, Event, Example, ExampleSource, TrainOptions};
+use pointclean_model::{Config, Head, Stage, TrainingInfo};
+use pointclean_spatial::SplitMix64;
+use serde::Deserialize;
+
+use crate::evaluate::TEST_SHAPES;
+
+/// A user's paired data: a noisy file with its clean file (denoising) or its labels (outliers).
+#[derive(Debug, Clone, Deserialize)]
+struct Pair {
+    noisy: PathBuf,
+    clean: Option<PathBuf>,
+    labels: Option<PathBuf>,
+}
+
+/// The training configuration file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrainConfig {
+    /// `paper`, `fast` or `tiny`.
+    preset: String,
+    stage: Stage,
+    head: Head,
+    /// Clean shapes: point clouds or meshes, files or directories.
+    #[serde(default)]
+    shapes: Vec<PathBuf>,
+    /// Held-out clean shapes for the validation loss.
+    #[serde(default)]
+    validation: Vec<PathBuf>,
+    /// The user's own noisy/clean or noisy/labels pairs (used as they are, normalised to a unit diagonal).
+    #[serde(default)]
+    pairs: Vec<Pair>,
+    /// Points sampled from each mesh.
+    #[serde(default = "default_mesh_points")]
+    mesh_points: usize,
+    /// Use at most this many points of each cloud.
+    max_points: Option<usize>,
+    /// Noise levels drawn from (fractions of the diagonal).
+    #[serde(default = "default_levels")]
+    noise_levels: Vec<f64>,
+    /// Outlier fractions drawn from (outlier stage).
+    #[serde(default = "default_fractions")]
+    outlier_fractions: Vec<f64>,
+    /// Also use uniform-in-bbox outliers, half of the time.
+    #[serde(default)]
+    uniform_outliers: bool,
+    /// Patch radius as a fraction of the unit diagonal.
+    #[serde(default = "default_radius")]
+    radius: f64,
+    /// Training settings.
+    #[serde(default)]
+    options: Option<TrainOptions>,
+    /// Output directory (checkpoint, state, model.safetensors + model.json).
+    out: PathBuf,
+    /// Train on the paper's test shapes anyway (never for a shipped model).
+    #[serde(default)]
+    allow_test_shapes: bool,
+}
+
+fn default_mesh_points() -> usize {
+    100_000
+}
+fn default_levels() -> Vec<f64> {
+    vec![0.0, 0.0025, 0.005, 0.01, 0.015, 0.025]
+}
+fn default_fractions() -> Vec<f64> {
+    vec![0.1, 0.3, 0.5, 0.7, 0.9]
+}
+fn default_radius() -> f64 {
+    0.05
+}
+
+const CLOUD_EXT: [&str; 4] = ["xyz", "ply", "las", "laz"];
+const MESH_EXT: [&str; 3] = ["obj", "off", "stl"];
+
+fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let mut entries: Vec<PathBuf> = std::fs::read_dir(p)
+                .with_context(|| format!("{}: cannot list", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| {
+                    f.extension()
+                        .and_then(|e| e.to_str())
+                        .is_some_and(|e| CLOUD_EXT.contains(&e) || MESH_EXT.contains(&e))
+                })
+                .collect();
+            entries.sort();
+            out.extend(entries);
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
+
+fn is_test_shape(p: &Path) -> bool {
+    let stem = p
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let stem = stem.trim_end_matches("100k");
+    TEST_SHAPES.contains(&stem)
+}
+
+fn load(path: &Path, mesh_points: usize, max_points: Option<usize>, seed: u64) -> Result<Vec<[f64; 3]>> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    let mut pts = if MESH_EXT.contains(&ext.as_str()) {
+        corrupt::sample_mesh(&pointclean_io::Mesh::read(path)?, mesh_points, seed)
+    } else {
+        pointclean_io::read_all(path)?.1.xyz
+    };
+    if let Some(m) = max_points {
+        let step = pts.len().div_ceil(m.max(1)).max(1);
+        pts = pts.into_iter().step_by(step).collect();
+    }
+    if pts.len() < 100 {
+        bail!("{}: only {} points", path.display(), pts.len());
+    }
+    Normalisation::of(&pts).apply(&mut pts);
+    Ok(pts)
+}
+
+/// Clean shapes corrupted on the fly: each (epoch, shape) draws a noise level (and, for outliers, a fraction).
+struct Generated {
+    shapes: Vec<Vec<[f64; 3]>>,
+    stage: Stage,
+    levels: Vec<f64>,
+    fractions: Vec<f64>,
+    uniform: bool,
+    radius: f64,
+    seed: u64,
+}
+
+impl ExampleSource for Generated {
+    fn len(&self) -> usize {
+        self.shapes.len()
+    }
+
+    fn example(&self, epoch: usize, i: usize) -> Example {
+        let mut r = SplitMix64::new(self.seed ^ ((epoch as u64) << 24) ^ (i as u64).wrapping_mul(0x2545_F491));
+        let clean = &self.shapes[i];
+        let level = self.levels[r.below(self.levels.len() as u64) as usize];
+        let sigma = corrupt::noise_sigma(level, 1.0);
+        let mut noisy = clean.clone();
+        corrupt::add_gaussian_noise(&mut noisy, sigma, r.next_u64());
+        let labels = (self.stage == Stage::Outliers).then(|| {
+            let fraction = self.fractions[r.below(self.fractions.len() as u64) as usize];
+            let kind = if self.uniform && r.uniform() < 0.5 {
+                OutlierKind::Uniform
+            } else {
+                OutlierKind::Gaussian
+            };
+            corrupt::replace_with_outliers(&mut noisy, clean, fraction, kind, sigma, r.next_u64())
+        });
+        Example {
+            noisy,
+            clean: Some(clean.clone()),
+            labels,
+            radius: self.radius,
+        }
+    }
+}
+
+/// The user's pairs, as they are.
+struct Pairs {
+    examples: Vec<Example>,
+}
+
+impl ExampleSource for Pairs {
+    fn len(&self) -> usize {
+        self.examples.len()
+    }
+    fn example(&self, _epoch: usize, i: usize) -> Example {
+        self.examples[i].clone()
+    }
+}
+
+fn load_pairs(pairs: &[Pair], radius: f64) -> Result<Vec<Example>> {
+    pairs
+        .iter()
+        .map(|p| {
+            let mut noisy = pointclean_io::read_all(&p.noisy)?.1.xyz;
+            let n = Normalisation::of(&noisy);
+            n.apply(&mut noisy);
+            let clean = match &p.clean {
+                Some(c) => {
+                    let mut pts = pointclean_io::read_all(c)?.1.xyz;
+                    n.apply(&mut pts);
+                    Some(pts)
+                }
+                None => None,
+            };
+            let labels = match &p.labels {
+                Some(l) => {
+                    let text = std::fs::read_to_string(l).with_context(|| format!("{}: cannot read", l.display()))?;
+                    let v: Vec<bool> = text
+                        .lines()
+                        .filter(|x| !x.trim().is_empty())
+                        .map(|x| x.trim() == "1")
+                        .collect();
+                    if v.len() != noisy.len() {
+                        bail!(
+                            "{}: {} labels for {} points in {}",
+                            l.display(),
+                            v.len(),
+                            noisy.len(),
+                            p.noisy.display()
+                        );
+                    }
+                    Some(v)
+                }
+                None => None,
+            };
+            Ok(Example {
+                noisy,
+                clean,
+                labels,
+                radius,
+            })
+        })
+        .collect()
+}
+
+fn git_revision() -> Option<String> {
+    let o = std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()?;
+    o.status
+        .success()
+        .then(|| String::from_utf8_lossy(&o.stdout).trim().to_string())
+}
+
+pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> Result<()> {
+    let text =
+        std::fs::read_to_string(config_path).with_context(|| format!("{}: cannot read", config_path.display()))?;
+    let mut tc: TrainConfig = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a training configuration", config_path.display()))?;
+    if let Some(o) = out_override {
+        tc.out = o;
+    }
+    let config = match tc.preset.as_str() {
+        "paper" => Config::paper(tc.stage, tc.head),
+        "fast" => Config::fast(tc.stage, tc.head),
+        "tiny" => Config::tiny(tc.stage, tc.head),
+        other => bail!(
+            "{}: unknown preset '{other}' (paper, fast, tiny)",
+            config_path.display()
+        ),
+    };
+    let shapes = expand(&tc.shapes)?;
+    let validation = expand(&tc.validation)?;
+    if !tc.allow_test_shapes {
+        if let Some(bad) = shapes.iter().chain(&validation).find(|p| is_test_shape(p)) {
+            bail!("{}: one of the paper's test shapes; quality figures are reported on these, so they are never trained on", bad.display());
+        }
+    }
+    let options = tc.options.clone().unwrap_or_default();
+    let load_all = |paths: &[PathBuf]| -> Result<Vec<Vec<[f64; 3]>>> {
+        paths
+            .iter()
+            .enumerate()
+            .map(|(i, p)| load(p, tc.mesh_points, tc.max_points, options.seed ^ i as u64))
+            .collect()
+    };
+    let gen = |shapes: Vec<Vec<[f64; 3]>>, salt: u64| Generated {
+        shapes,
+        stage: tc.stage,
+        levels: tc.noise_levels.clone(),
+        fractions: tc.outlier_fractions.clone(),
+        uniform: tc.uniform_outliers,
+        radius: tc.radius,
+        seed: options.seed ^ salt,
+    };
+    let (training, val): (Box<dyn ExampleSource>, Box<dyn ExampleSource>) = if !tc.pairs.is_empty() {
+        let ex = load_pairs(&tc.pairs, tc.radius)?;
+        let need_clean = tc.stage == Stage::Denoise;
+        if ex.iter().any(|e| {
+            if need_clean {
+                e.clean.is_none()
+            } else {
+                e.labels.is_none()
+            }
+        }) {
+            bail!(
+                "{}: every pair needs a {} for the {:?} stage",
+                config_path.display(),
+                if need_clean { "clean file" } else { "labels file" },
+                tc.stage
+            );
+        }
+        (
+            Box::new(Pairs { examples: ex }),
+            Box::new(gen(load_all(&validation)?, 0xBEEF)),
+        )
+    } else {
+        if shapes.is_empty() {
+            bail!("{}: no training shapes", config_path.display());
+        }
+        eprintln!(
+            "pointclean: train: loading {} shapes, {} validation shapes",
+            shapes.len(),
+            validation.len()
+        );
+        (
+            Box::new(gen(load_all(&shapes)?, 0)),
+            Box::new(gen(load_all(&validation)?, 0xBEEF)),
+        )
+    };
+    let info = TrainingInfo {
+        data: shapes
+            .iter()
+            .map(|p| p.display().to_string())
+            .chain(tc.pairs.iter().map(|p| p.noisy.display().to_string()))
+            .collect(),
+        validation: validation.iter().map(|p| p.display().to_string()).collect(),
+        radius: format!("relative:{}", tc.radius),
+        normalisation: "unit-diagonal".into(),
+        noise_levels: tc.noise_levels.clone(),
+        outlier_fractions: if tc.stage == Stage::Outliers {
+            tc.outlier_fractions.clone()
+        } else {
+            vec![]
+        },
+        options: serde_json::to_value(&options)?,
+        git_revision: git_revision(),
+        untrained: false,
+    };
+    let bar = if std::io::stderr().is_terminal() {
+        ProgressBar::new(0)
+    } else {
+        ProgressBar::hidden()
+    };
+    if let Ok(style) =
+        ProgressStyle::with_template("epoch {prefix} [{bar:30}] {pos}/{len} steps, loss {msg} ({per_sec}, eta {eta})")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    let summary = train(
+        &config,
+        training.as_ref(),
+        val.as_ref(),
+        &options,
+        info,
+        &tc.out,
+        resume,
+        &mut |e| match e {
+            Event::Step {
+                epoch,
+                step,
+                steps,
+                loss,
+            } => {
+                bar.set_length(steps as u64);
+                bar.set_prefix((epoch + 1).to_string());
+                bar.set_position(step as u64 + 1);
+                bar.set_message(format!("{loss:.5}"));
+            }
+            Event::Epoch {
+                epoch,
+                train_loss,
+                validation_loss,
+                seconds,
+                best,
+            } => {
+                bar.suspend(|| {
+                eprintln!(
+                    "pointclean: train: epoch {} train loss {train_loss:.6} validation {validation_loss:.6} ({seconds:.1} s){}",
+                    epoch + 1,
+                    if best { ", best so far: saved" } else { "" }
+                )
+            });
+                bar.reset();
+            }
+        },
+    )?;
+    bar.finish_and_clear();
+    eprintln!(
+        "pointclean: train: {} epochs in {:.0} s, best validation loss {:.6}; weights {} (+ .json)",
+        summary.epochs,
+        summary.seconds,
+        summary.best_validation,
+        summary.model.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,528 @@
+//! Training: patches cut on the fly from examples (noisy cloud + clean cloud or outlier labels), the paper's losses,
+//! AdamW (or SGD with momentum, the reference's choice), validation each epoch, checkpoints, resume, early stop.
+//!
+//! Where examples come from is the caller's business ([`ExampleSource`]): the CLI corrupts clean shapes with
+//! `pointclean-eval`'s generators, or reads the user's own noisy/clean pairs.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::{Device, Tensor};
+use candle_nn::{Optimizer, VarMap};
+use pointclean_spatial::{Cloud, PatchBatch, PatchOptions, PatchShape, SplitMix64, PADDING};
+use serde::{Deserialize, Serialize};
+
+use crate::loss;
+use crate::pcpnet::{fresh, Config, Head, PcpNet, Stage};
+use crate::weights::{ModelFile, TrainingInfo};
+
+/// One training example, in any units (patches are normalised by `radius`).
+#[derive(Debug, Clone)]
+pub struct Example {
+    /// The corrupted cloud the network sees.
+    pub noisy: Vec<[f64; 3]>,
+    /// The clean surface (denoising targets).
+    pub clean: Option<Vec<[f64; 3]>>,
+    /// Per-point outlier labels (outlier targets), aligned with `noisy`.
+    pub labels: Option<Vec<bool>>,
+    /// Patch radius in the cloud's units.
+    pub radius: f64,
+}
+
+/// A (possibly generated) set of examples; example `i` of epoch `e` must be the same every time it is asked for.
+pub trait ExampleSource: Sync {
+    /// Number of examples per epoch.
+    fn len(&self) -> usize;
+    /// True when empty.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Example `i` of epoch `epoch`.
+    fn example(&self, epoch: usize, i: usize) -> Example;
+}
+
+/// Optimiser.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum OptimizerKind {
+    /// AdamW (the default).
+    Adamw {
+        /// Learning rate.
+        lr: f64,
+        /// Decoupled weight decay.
+        weight_decay: f64,
+    },
+    /// SGD with momentum (the reference: lr 1e-4, momentum 0.9 for outliers).
+    Sgd {
+        /// Learning rate.
+        lr: f64,
+        /// Momentum.
+        momentum: f64,
+    },
+}
+
+/// The denoising loss.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DenoiseLoss {
+    /// L_a, α·nearest² + (1−α)·farthest² over the clean points in the patch (α 0.99).
+    NearestFarthest,
+    /// L_b, squared distance to the clean point nearest the noisy point.
+    NearestClean,
+}
+
+/// Training settings (a JSON file for `pointclean train`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainOptions {
+    /// Passes over the examples.
+    pub epochs: usize,
+    /// Patches per step.
+    pub batch: usize,
+    /// Patch centres drawn per example per epoch.
+    pub patches_per_example: usize,
+    /// Optimiser.
+    pub optimizer: OptimizerKind,
+    /// Denoising loss.
+    pub denoise_loss: DenoiseLoss,
+    /// α of L_a.
+    pub alpha: f64,
+    /// Seed of the weights, the patch centres and the subsampling.
+    pub seed: u64,
+    /// Stop when the validation loss has not improved for this many epochs.
+    pub early_stop: Option<usize>,
+    /// Threads for patch extraction.
+    pub threads: usize,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        TrainOptions {
+            epochs: 10,
+            batch: 64,
+            patches_per_example: 512,
+            optimizer: OptimizerKind::Adamw {
+                lr: 1e-3,
+                weight_decay: 1e-4,
+            },
+            denoise_loss: DenoiseLoss::NearestFarthest,
+            alpha: 0.99,
+            seed: 1,
+            early_stop: None,
+            threads: 2,
+        }
+    }
+}
+
+/// Progress of a run, for a progress bar.
+#[derive(Debug, Clone)]
+pub enum Event {
+    /// A step finished.
+    Step {
+        /// Epoch (0-based).
+        epoch: usize,
+        /// Step within the epoch.
+        step: usize,
+        /// Steps in the epoch.
+        steps: usize,
+        /// Training loss of the step.
+        loss: f32,
+    },
+    /// An epoch finished.
+    Epoch {
+        /// Epoch (0-based).
+        epoch: usize,
+        /// Mean training loss.
+        train_loss: f64,
+        /// Validation loss.
+        validation_loss: f64,
+        /// Seconds the epoch took.
+        seconds: f64,
+        /// Whether this is the best validation loss so far (and was saved).
+        best: bool,
+    },
+}
+
+/// Resumable state, saved next to the checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct State {
+    epoch: usize,
+    best_validation: f64,
+    since_best: usize,
+    history: Vec<(f64, f64)>,
+}
+
+/// Momentum SGD over the variables of a [`VarMap`] (candle's SGD has no momentum).
+struct MomentumSgd {
+    vars: Vec<candle_core::Var>,
+    velocity: Vec<Tensor>,
+    lr: f64,
+    momentum: f64,
+}
+
+impl MomentumSgd {
+    fn new(vars: Vec<candle_core::Var>, lr: f64, momentum: f64) -> candle_core::Result<MomentumSgd> {
+        let velocity = vars
+            .iter()
+            .map(|v| v.zeros_like())
+            .collect::<candle_core::Result<_>>()?;
+        Ok(MomentumSgd {
+            vars,
+            velocity,
+            lr,
+            momentum,
+        })
+    }
+
+    fn backward_step(&mut self, loss: &Tensor) -> candle_core::Result<()> {
+        let grads = loss.backward()?;
+        for (v, vel) in self.vars.iter().zip(self.velocity.iter_mut()) {
+            if let Some(g) = grads.get(v) {
+                *vel = ((&*vel * self.momentum)? + g)?;
+                v.set(&(v.as_tensor() - (&*vel * self.lr)?)?)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+enum Opt {
+    Adam(candle_nn::AdamW),
+    Sgd(MomentumSgd),
+}
+
+impl Opt {
+    fn step(&mut self, loss: &Tensor) -> candle_core::Result<()> {
+        match self {
+            Opt::Adam(o) => o.backward_step(loss),
+            Opt::Sgd(o) => o.backward_step(loss),
+        }
+    }
+}
+
+/// The patches of one example and their targets, ready for tensors.
+struct Batch {
+    patches: Tensor,
+    /// Denoise: `[B, M, 3]` targets + `[B, M]` mask (L_a), or `[B, 3]` / `[B, N, 3]` (L_b); outliers: labels.
+    targets: Tensor,
+    target_mask: Option<Tensor>,
+    point_mask: Option<Tensor>,
+}
+
+fn make_batches(
+    config: &Config,
+    options: &TrainOptions,
+    ex: &Example,
+    seed: u64,
+    device: &Device,
+) -> candle_core::Result<Vec<Batch>> {
+    let n = config.points;
+    let ids: Vec<u64> = (0..ex.noisy.len() as u64).collect();
+    let cloud = Cloud::new(ex.noisy.clone(), ids.clone());
+    let mut rng = SplitMix64::new(seed);
+    let count = options.patches_per_example.min(ex.noisy.len().max(1));
+    let centers: Vec<u32> = (0..count)
+        .map(|_| rng.below(ex.noisy.len().max(1) as u64) as u32)
+        .collect();
+    let po = PatchOptions {
+        points: n,
+        shape: PatchShape::Ball { radius: ex.radius },
+        seed,
+    };
+    let mut pb = PatchBatch::default();
+    cloud.patches(&centers, &po, options.threads, &mut pb);
+    let clean_cloud = ex
+        .clean
+        .as_ref()
+        .map(|c| Cloud::new(c.clone(), (0..c.len() as u64).collect()));
+    let mut out = Vec::new();
+    let (mut s, mut near) = (Vec::new(), Vec::new());
+    for start in (0..pb.len()).step_by(options.batch.max(1)) {
+        let end = (start + options.batch).min(pb.len());
+        let b = end - start;
+        let patches = Tensor::from_slice(&pb.xyz[start * n * 3..end * n * 3], (b, n, 3), device)?;
+        let real: Vec<f32> = pb.members[start * n..end * n]
+            .iter()
+            .map(|&m| (m != PADDING) as u8 as f32)
+            .collect();
+        let point_mask = Tensor::from_vec(real, (b, n), device)?;
+        let batch = match config.stage {
+            Stage::Outliers => {
+                let labels = ex.labels.as_ref().expect("outlier examples carry labels");
+                let v: Vec<f32> = match config.head {
+                    Head::Center => pb.centers[start..end]
+                        .iter()
+                        .map(|&c| labels[c as usize] as u8 as f32)
+                        .collect(),
+                    Head::Dense => pb.members[start * n..end * n]
+                        .iter()
+                        .map(|&m| {
+                            if m == PADDING {
+                                0.0
+                            } else {
+                                labels[m as usize] as u8 as f32
+                            }
+                        })
+                        .collect(),
+                };
+                let shape: Vec<usize> = if config.head == Head::Center {
+                    vec![b, 1]
+                } else {
+                    vec![b, n, 1]
+                };
+                Batch {
+                    patches,
+                    targets: Tensor::from_vec(v, shape, device)?,
+                    target_mask: None,
+                    point_mask: Some(point_mask),
+                }
+            }
+            Stage::Denoise => {
+                let clean = clean_cloud.as_ref().expect("denoising examples carry a clean cloud");
+                match options.denoise_loss {
+                    DenoiseLoss::NearestFarthest => {
+                        // Clean points within r of each noisy centre, in the centre's patch frame; capped at 4N.
+                        let mut lists: Vec<Vec<[f32; 3]>> = Vec::with_capacity(b);
+                        for &c in &pb.centers[start..end] {
+                            let p = ex.noisy[c as usize];
+                            clean.ball(&p, ex.radius, &mut s, &mut near);
+                            let inv = 1.0 / ex.radius;
+                            lists.push(
+                                near.iter()
+                                    .take(4 * n)
+                                    .map(|m| {
+                                        let q = clean.xyz()[m.index as usize];
+                                        [0, 1, 2].map(|k| ((q[k] - p[k]) * inv) as f32)
+                                    })
+                                    .collect(),
+                            );
+                        }
+                        let m = lists.iter().map(Vec::len).max().unwrap_or(0).max(1);
+                        let mut t = vec![0f32; b * m * 3];
+                        let mut mask = vec![0f32; b * m];
+                        for (i, l) in lists.iter().enumerate() {
+                            for (j, q) in l.iter().enumerate() {
+                                t[(i * m + j) * 3..(i * m + j) * 3 + 3].copy_from_slice(q);
+                                mask[i * m + j] = 1.0;
+                            }
+                        }
+                        Batch {
+                            patches,
+                            targets: Tensor::from_vec(t, (b, m, 3), device)?,
+                            target_mask: Some(Tensor::from_vec(mask, (b, m), device)?),
+                            point_mask: Some(point_mask),
+                        }
+                    }
+                    DenoiseLoss::NearestClean => {
+                        // Target of each predicted point: its nearest clean point, in its patch frame.
+                        let rows: Vec<(usize, u32)> = match config.head {
+                            Head::Center => pb.centers[start..end]
+                                .iter()
+                                .enumerate()
+                                .map(|(i, &c)| (i, c))
+                                .collect(),
+                            Head::Dense => (start * n..end * n).map(|r| (r / n - start, pb.members[r])).collect(),
+                        };
+                        let mut t = Vec::with_capacity(rows.len() * 3);
+                        for (i, m) in rows {
+                            let centre = ex.noisy[pb.centers[start + i] as usize];
+                            if m == PADDING {
+                                t.extend([0f32; 3]);
+                                continue;
+                            }
+                            clean.knn(&ex.noisy[m as usize], 1, None, &mut s, &mut near);
+                            let q = near
+                                .first()
+                                .map_or(ex.noisy[m as usize], |k| clean.xyz()[k.index as usize]);
+                            t.extend([0, 1, 2].map(|k| ((q[k] - centre[k]) / ex.radius) as f32));
+                        }
+                        let shape: Vec<usize> = if config.head == Head::Center {
+                            vec![b, 3]
+                        } else {
+                            vec![b, n, 3]
+                        };
+                        Batch {
+                            patches,
+                            targets: Tensor::from_vec(t, shape, device)?,
+                            target_mask: None,
+                            point_mask: Some(point_mask),
+                        }
+                    }
+                }
+            }
+        };
+        out.push(batch);
+    }
+    Ok(out)
+}
+
+fn batch_loss(net: &PcpNet, batch: &Batch, options: &TrainOptions, train: bool) -> candle_core::Result<Tensor> {
+    let config = net.config();
+    let pred = net.forward_t(&batch.patches, train)?.prediction;
+    match config.stage {
+        Stage::Outliers => match config.head {
+            Head::Center => loss::outlier_l1(&pred, &batch.targets),
+            Head::Dense => {
+                let mask = batch.point_mask.as_ref().expect("point mask").unsqueeze(2)?;
+                let err = (pred - &batch.targets)?.abs()?.mul(&mask)?.sum_all()?;
+                let total = mask.sum_all()?.to_scalar::<f32>()?.max(1.0);
+                err / total as f64
+            }
+        },
+        Stage::Denoise => {
+            // Predicted positions in the patch frame: the centre is at the origin; dense points at their input.
+            let pos = match config.head {
+                Head::Center => pred,
+                Head::Dense => (pred + &batch.patches)?,
+            };
+            let pm = if config.head == Head::Dense {
+                batch.point_mask.as_ref()
+            } else {
+                None
+            };
+            match &batch.target_mask {
+                Some(tm) => loss::nearest_farthest(&pos, &batch.targets, tm, pm, options.alpha),
+                None => loss::squared_distance(&pos, &batch.targets, pm),
+            }
+        }
+    }
+}
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct TrainSummary {
+    /// Epochs run (including resumed ones).
+    pub epochs: usize,
+    /// Best validation loss.
+    pub best_validation: f64,
+    /// (train, validation) loss per epoch.
+    pub history: Vec<(f64, f64)>,
+    /// The best weights (`model.safetensors` + `model.json` in the output directory).
+    pub model: PathBuf,
+    /// Seconds.
+    pub seconds: f64,
+}
+
+/// Trains `config` on `train`, validating on `validation`, writing checkpoints and the best model to `out`.
+/// With `resume`, continues from `out/checkpoint.safetensors` and `out/state.json` (the optimiser's moments
+/// restart from zero).
+#[allow(clippy::too_many_arguments)]
+pub fn train(
+    config: &Config,
+    training: &dyn ExampleSource,
+    validation: &dyn ExampleSource,
+    options: &TrainOptions,
+    info: TrainingInfo,
+    out: &Path,
+    resume: bool,
+    progress: &mut dyn FnMut(Event),
+) -> crate::Result<TrainSummary> {
+    let device = Device::Cpu;
+    std::fs::create_dir_all(out).map_err(|e| crate::Error::Io {
+        path: out.to_path_buf(),
+        source: e,
+    })?;
+    let (net, vars): (PcpNet, VarMap) = fresh(config, options.seed, &device)?;
+    let checkpoint = out.join("checkpoint.safetensors");
+    let state_path = out.join("state.json");
+    let mut state = State {
+        epoch: 0,
+        best_validation: f64::INFINITY,
+        since_best: 0,
+        history: Vec::new(),
+    };
+    if resume {
+        let mut vars = vars.clone();
+        vars.load(&checkpoint)?;
+        let text = std::fs::read_to_string(&state_path).map_err(|e| crate::Error::Io {
+            path: state_path.clone(),
+            source: e,
+        })?;
+        state = serde_json::from_str(&text).map_err(|e| crate::Error::Format {
+            path: state_path.clone(),
+            message: e.to_string(),
+        })?;
+    }
+    let mut opt = match options.optimizer {
+        OptimizerKind::Adamw { lr, weight_decay } => Opt::Adam(candle_nn::AdamW::new(
+            vars.all_vars(),
+            candle_nn::ParamsAdamW {
+                lr,
+                weight_decay,
+                ..Default::default()
+            },
+        )?),
+        OptimizerKind::Sgd { lr, momentum } => Opt::Sgd(MomentumSgd::new(vars.all_vars(), lr, momentum)?),
+    };
+    let start = Instant::now();
+    let model_path = out.join("model.safetensors");
+    for epoch in state.epoch..options.epochs {
+        let t = Instant::now();
+        let mut losses = Vec::new();
+        let steps_per_example = options.patches_per_example.div_ceil(options.batch.max(1));
+        let steps = steps_per_example * training.len();
+        let mut step = 0;
+        for i in 0..training.len() {
+            let ex = training.example(epoch, i);
+            let seed = options.seed ^ ((epoch as u64) << 32) ^ (i as u64).wrapping_mul(0x9E37_79B9);
+            for batch in make_batches(config, options, &ex, seed, &device)? {
+                let l = batch_loss(&net, &batch, options, true)?;
+                opt.step(&l)?;
+                let v = l.to_scalar::<f32>()?;
+                losses.push(v as f64);
+                progress(Event::Step {
+                    epoch,
+                    step,
+                    steps,
+                    loss: v,
+                });
+                step += 1;
+            }
+        }
+        let train_loss = losses.iter().sum::<f64>() / losses.len().max(1) as f64;
+        let mut vl = Vec::new();
+        for i in 0..validation.len() {
+            let ex = validation.example(0, i);
+            for batch in make_batches(config, options, &ex, options.seed ^ 0x5A5A ^ i as u64, &device)? {
+                vl.push(batch_loss(&net, &batch, options, false)?.to_scalar::<f32>()? as f64);
+            }
+        }
+        let validation_loss = if vl.is_empty() {
+            train_loss
+        } else {
+            vl.iter().sum::<f64>() / vl.len() as f64
+        };
+        let best = validation_loss < state.best_validation;
+        if best {
+            state.best_validation = validation_loss;
+            state.since_best = 0;
+            ModelFile::save(&vars, config, &info, &model_path)?;
+        } else {
+            state.since_best += 1;
+        }
+        state.history.push((train_loss, validation_loss));
+        state.epoch = epoch + 1;
+        vars.save(&checkpoint)?;
+        let text = serde_json::to_string_pretty(&state).expect("state serialises");
+        std::fs::write(&state_path, text).map_err(|e| crate::Error::Io {
+            path: state_path.clone(),
+            source: e,
+        })?;
+        progress(Event::Epoch {
+            epoch,
+            train_loss,
+            validation_loss,
+            seconds: t.elapsed().as_secs_f64(),
+            best,
+        });
+        if options.early_stop.is_some_and(|p| state.since_best >= p) {
+            break;
+        }
+    }
+    Ok(TrainSummary {
+        epochs: state.epoch,
+        best_validation: state.best_validation,
+        history: state.history,
+        model: model_path,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}

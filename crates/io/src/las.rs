@@ -560,7 +560,7 @@ impl ColumnMap {
             is_withheld: flag(self.withheld),
             is_overlap: flag(self.overlap),
             scanner_channel: get(self.scanner_channel) as u8,
-            scan_angle: get(self.scan_angle) as f32,
+            scan_angle: scan_angle_for_las(get(self.scan_angle) as f32, self.format.is_extended),
             user_data: get(self.user_data) as u8,
             point_source_id: get(self.point_source_id) as u16,
             gps_time: self.format.has_gps_time.then(|| get(self.gps_time)),
@@ -582,6 +582,17 @@ impl ColumnMap {
             extra_bytes,
         })
     }
+}
+
+/// The `las` crate stores an extended scan angle as `(degrees / 0.006) as i16`, truncating: an angle read as
+/// `n × 0.006` in f32 can come back as n − 1. Hand it a value a quarter step away from zero so the truncation lands
+/// on the nearest step.
+fn scan_angle_for_las(degrees: f32, extended: bool) -> f32 {
+    if !extended {
+        return degrees;
+    }
+    let steps = (degrees as f64 / 0.006).round();
+    ((steps + 0.25 * steps.signum()) * 0.006) as f32
 }
 
 /// Options for writing LAS/LAZ from a non-LAS source (a LAS source keeps its own header).

@@ -822,3 +822,143 @@ fn output_appears_only_when_finished() {
     assert!(sink.finish().is_err());
     assert!(!path.exists());
 }
+
+/// A point with every field of `format` set to a non-default value.
+fn full_point(i: usize, format: &las::point::Format) -> las::Point {
+    let f = i as f64;
+    las::Point {
+        x: 1000.0 + f * 0.01,
+        y: 2000.0 - f * 0.02,
+        z: 30.0 + (f * 0.37).sin(),
+        intensity: (i * 7 % 65536) as u16,
+        return_number: (i % 5 + 1) as u8,
+        number_of_returns: 5,
+        scan_direction: if i % 2 == 0 {
+            las::point::ScanDirection::LeftToRight
+        } else {
+            las::point::ScanDirection::RightToLeft
+        },
+        is_edge_of_flight_line: i % 3 == 0,
+        classification: las::point::Classification::new((i % 11) as u8 + 1).unwrap(),
+        is_synthetic: i % 4 == 0,
+        is_key_point: i % 5 == 0,
+        is_withheld: i % 6 == 0,
+        is_overlap: format.is_extended && i % 7 == 0,
+        scanner_channel: if format.is_extended { (i % 4) as u8 } else { 0 },
+        scan_angle: if format.is_extended {
+            (i % 100) as f32 * 0.006 * 10.0
+        } else {
+            (i % 60) as f32 - 30.0
+        },
+        user_data: (i % 256) as u8,
+        point_source_id: (i * 13 % 65536) as u16,
+        gps_time: format.has_gps_time.then_some(1e5 + f * 1e-3),
+        color: format.has_color.then_some(las::Color {
+            red: i as u16,
+            green: (i * 3) as u16,
+            blue: (i * 5) as u16,
+        }),
+        waveform: format.has_waveform.then_some(las::raw::point::Waveform {
+            wave_packet_descriptor_index: 1,
+            byte_offset_to_waveform_data: 1000 + i as u64,
+            waveform_packet_size_in_bytes: 256,
+            return_point_waveform_location: 0.5,
+            x_t: 0.1,
+            y_t: -0.2,
+            z_t: 0.9,
+        }),
+        nir: format.has_nir.then_some((i * 11) as u16),
+        extra_bytes: (0..format.extra_bytes).map(|b| (i as u16 + b) as u8).collect(),
+    }
+}
+
+#[test]
+fn every_point_format_round_trips_losslessly() {
+    let tmp = tempfile::tempdir().unwrap();
+    for n in 0u8..=10 {
+        let mut format = las::point::Format::new(n).unwrap();
+        format.extra_bytes = 3;
+        let mut builder = las::Builder::from((
+            1,
+            if n >= 6 {
+                4
+            } else if n >= 4 {
+                3
+            } else {
+                2
+            },
+        ));
+        builder.point_format = format;
+        builder.transforms = las::Vector {
+            x: las::Transform {
+                scale: 0.001,
+                offset: 1000.0,
+            },
+            y: las::Transform {
+                scale: 0.001,
+                offset: 2000.0,
+            },
+            z: las::Transform {
+                scale: 0.0001,
+                offset: 0.0,
+            },
+        };
+        builder.vlrs.push(las::Vlr {
+            user_id: "pointclean".into(),
+            record_id: 7,
+            description: "test vlr".into(),
+            data: vec![1, 2, 3],
+        });
+        if n >= 6 {
+            builder.evlrs.push(las::Vlr {
+                user_id: "pointclean".into(),
+                record_id: 8,
+                description: "test evlr".into(),
+                data: vec![9; 70_000],
+            });
+        }
+        let header = builder.into_header().unwrap();
+        let src = tmp.path().join(format!("f{n}.las"));
+        let mut w = las::Writer::from_path(&src, header).unwrap();
+        for i in 0..500 {
+            w.write_point(full_point(i, &format)).unwrap();
+        }
+        w.close().unwrap();
+        drop(w);
+        let (h0, r0) = las_records(&src, 128);
+        assert_eq!(h0.point_format().to_u8().unwrap(), n);
+        let las_out = tmp.path().join(format!("f{n}.out.las"));
+        convert(&src, &las_out);
+        let laz_out = tmp.path().join(format!("f{n}.laz"));
+        convert(&src, &laz_out);
+        let back = tmp.path().join(format!("f{n}.back.las"));
+        convert(&laz_out, &back);
+        for p in [&las_out, &laz_out, &back] {
+            let (h, r) = las_records(p, 100);
+            assert_headers_equal(&h0, &h, &format!("format {n} → {}", p.display()));
+            assert!(r == r0, "format {n}: records differ in {}", p.display());
+        }
+        // Through PLY and back: every field of every point survives.
+        let ply = tmp.path().join(format!("f{n}.ply"));
+        convert(&src, &ply);
+        let via = tmp.path().join(format!("f{n}.via.las"));
+        convert(&ply, &via);
+        let (i0, a0) = read_all(&src).unwrap();
+        let (i2, a2) = read_all(&via).unwrap();
+        assert_eq!(
+            i2.las_header.as_ref().unwrap().point_format().to_u8().unwrap(),
+            n,
+            "format chosen for the PLY's fields"
+        );
+        let (Attributes::Columns(c0), Attributes::Columns(c2)) = (&a0.attributes, &a2.attributes) else {
+            panic!()
+        };
+        for (k, d) in i0.schema.dims.iter().enumerate() {
+            let j = i2
+                .schema
+                .find(&d.name)
+                .unwrap_or_else(|| panic!("format {n}: {} lost", d.name));
+            assert!(c0[k] == c2[j], "format {n}: {} differs", d.name);
+        }
+    }
+}

@@ -433,3 +433,39 @@ fn auto_radius_finds_the_ball_of_n_points() {
     );
     assert!(auto_radius(&sample[..10], fraction, 500, 1).is_none());
 }
+
+#[test]
+fn empty_and_single_point_tiles_load() {
+    // A cluster in one corner and a lone point in the other: most tiles are empty, one holds a single point.
+    let mut xyz = random_points(500, 7, 5.0, [0.0; 3]);
+    xyz.push([100.0, 100.0, 0.0]);
+    let orig: Vec<u64> = (0..xyz.len() as u64).collect();
+    let tiling = Tiling::new(Bounds::of(xyz.iter().copied()).unwrap(), 10.0, GridMode::Xy, 2.0).unwrap();
+    let mut w = SpillWriter::new(tiling.clone(), None, 1 << 16).unwrap();
+    w.extend(&orig, &xyz).unwrap();
+    let spill = w.finish().unwrap();
+    let lone = tiling.tile_of(&[100.0, 100.0, 0.0]);
+    let t = spill.load(lone).unwrap();
+    assert_eq!((t.core, t.len(), t.original.clone()), (1, 1, vec![500]));
+    let c = t.cloud();
+    let (mut s, mut out) = (Vec::new(), Vec::new());
+    c.knn(&[100.0, 100.0, 0.0], 100, None, &mut s, &mut out);
+    assert_eq!(out.len(), 1);
+    let mut b = PatchBatch::default();
+    c.patches(
+        &[0],
+        &PatchOptions {
+            points: 8,
+            shape: PatchShape::Ball { radius: 1.0 },
+            seed: 1,
+        },
+        1,
+        &mut b,
+    );
+    assert_eq!(b.counts, [1]);
+    let empty = (0..tiling.len()).find(|&i| spill.core_counts()[i] == 0).unwrap();
+    let t = spill.load(empty).unwrap();
+    assert_eq!(t.core, 0);
+    let cloud = t.cloud();
+    assert!(cloud.is_empty() || t.core == 0);
+}

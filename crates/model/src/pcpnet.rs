@@ -152,13 +152,38 @@ fn bn(c: usize, momentum: f64, vb: VarBuilder) -> Result<BatchNorm> {
 }
 
 /// l1 → BN → ReLU → l2 → BN, plus a shortcut (identity, or linear + BN when widths differ), then ReLU; over rows.
+/// After [`PcpNet::folded`] the BatchNorms are folded into the linear layers (`None`).
 #[derive(Debug, Clone)]
 struct ResBlock {
     l1: Linear,
-    bn1: BatchNorm,
+    bn1: Option<BatchNorm>,
     l2: Linear,
-    bn2: BatchNorm,
-    shortcut: Option<(Linear, BatchNorm)>,
+    bn2: Option<BatchNorm>,
+    shortcut: Option<(Linear, Option<BatchNorm>)>,
+}
+
+fn norm(bn: &Option<BatchNorm>, x: Tensor, train: bool) -> Result<Tensor> {
+    match bn {
+        Some(b) => b.forward_t(&x, train),
+        None => Ok(x),
+    }
+}
+
+/// `bn(linear(x))` as one linear layer, with the BatchNorm's running statistics (inference only).
+fn fold(l: &Linear, bn: &Option<BatchNorm>) -> Result<Linear> {
+    let Some(bn) = bn else { return Ok(l.clone()) };
+    let (gamma, beta) = match bn.weight_and_bias() {
+        Some((g, b)) => (g.clone(), b.clone()),
+        None => (bn.running_mean().ones_like()?, bn.running_mean().zeros_like()?),
+    };
+    let scale = (gamma / (bn.running_var() + bn.eps())?.sqrt()?)?;
+    let w = l.weight().broadcast_mul(&scale.unsqueeze(1)?)?;
+    let b = match l.bias() {
+        Some(b) => b.clone(),
+        None => scale.zeros_like()?,
+    };
+    let b = ((b - bn.running_mean())? * &scale)?.add(&beta)?;
+    Ok(Linear::new(w, Some(b)))
 }
 
 impl ResBlock {
@@ -168,26 +193,40 @@ impl ResBlock {
         } else {
             Some((
                 candle_nn::linear(cin, cout, vb.pp("ls"))?,
-                bn(cout, momentum, vb.pp("bns"))?,
+                Some(bn(cout, momentum, vb.pp("bns"))?),
             ))
         };
         Ok(ResBlock {
             l1: candle_nn::linear(cin, cout, vb.pp("l1"))?,
-            bn1: bn(cout, momentum, vb.pp("bn1"))?,
+            bn1: Some(bn(cout, momentum, vb.pp("bn1"))?),
             l2: candle_nn::linear(cout, cout, vb.pp("l2"))?,
-            bn2: bn(cout, momentum, vb.pp("bn2"))?,
+            bn2: Some(bn(cout, momentum, vb.pp("bn2"))?),
             shortcut,
         })
     }
 
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let h = self.bn1.forward_t(&self.l1.forward(x)?, train)?.relu()?;
-        let h = self.bn2.forward_t(&self.l2.forward(&h)?, train)?;
+        let h = norm(&self.bn1, self.l1.forward(x)?, train)?.relu()?;
+        let h = norm(&self.bn2, self.l2.forward(&h)?, train)?;
         let s = match &self.shortcut {
-            Some((l, b)) => b.forward_t(&l.forward(x)?, train)?,
+            Some((l, b)) => norm(b, l.forward(x)?, train)?,
             None => x.clone(),
         };
         (h + s)?.relu()
+    }
+
+    fn folded(&self) -> Result<ResBlock> {
+        Ok(ResBlock {
+            l1: fold(&self.l1, &self.bn1)?,
+            bn1: None,
+            l2: fold(&self.l2, &self.bn2)?,
+            bn2: None,
+            shortcut: self
+                .shortcut
+                .as_ref()
+                .map(|(l, b)| fold(l, b).map(|l| (l, None)))
+                .transpose()?,
+        })
     }
 }
 
@@ -212,6 +251,10 @@ impl Mlp {
             h = b.forward_t(&h, train)?;
         }
         Ok(h)
+    }
+
+    fn folded(&self) -> Result<Mlp> {
+        Ok(Mlp(self.0.iter().map(ResBlock::folded).collect::<Result<_>>()?))
     }
 }
 
@@ -240,6 +283,15 @@ impl Stn {
             fc: Mlp::new(pw, &widths.1, cfg.bn_momentum, vb.pp("fc"))?,
             out: candle_nn::linear(fw, out, vb.pp("out"))?,
             pooling: cfg.pooling,
+        })
+    }
+
+    fn folded(&self) -> Result<Stn> {
+        Ok(Stn {
+            point: self.point.folded()?,
+            fc: self.fc.folded()?,
+            out: self.out.clone(),
+            pooling: self.pooling,
         })
     }
 
@@ -321,6 +373,20 @@ impl PcpNet {
             head: Mlp::new(head_in, &config.head_widths, m, vb.pp("head"))?,
             out: candle_nn::linear(head_w, config.outputs(), vb.pp("out"))?,
             config: config.clone(),
+        })
+    }
+
+    /// The same network for inference with every BatchNorm folded into the linear layer before it (running
+    /// statistics), so that a forward pass is matmuls, additions and ReLUs only. Do not train it.
+    pub fn folded(&self) -> Result<PcpNet> {
+        Ok(PcpNet {
+            config: self.config.clone(),
+            qstn: self.qstn.as_ref().map(Stn::folded).transpose()?,
+            local: self.local.folded()?,
+            fstn: self.fstn.as_ref().map(Stn::folded).transpose()?,
+            global: self.global.folded()?,
+            head: self.head.folded()?,
+            out: self.out.clone(),
         })
     }
 

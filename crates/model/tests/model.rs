@@ -285,3 +285,26 @@ fn save_then_load_gives_bit_identical_outputs() {
         values(&b.forward_t(&x, false).unwrap().prediction)
     );
 }
+
+#[test]
+fn folded_batch_norm_gives_the_same_outputs() {
+    for (stage, head) in [
+        (Stage::Denoise, Head::Center),
+        (Stage::Outliers, Head::Dense),
+        (Stage::Denoise, Head::Dense),
+    ] {
+        let c = Config::tiny(stage, head);
+        let (net, _) = fresh(&c, 12, &Device::Cpu).unwrap();
+        // Non-trivial running statistics.
+        for i in 0..5 {
+            net.forward_t(&patches(16, c.points, 20 + i), true).unwrap();
+        }
+        let folded = net.folded().unwrap();
+        let x = patches(4, c.points, 30);
+        let a = values(&net.forward_t(&x, false).unwrap().prediction);
+        let b = values(&folded.forward_t(&x, false).unwrap().prediction);
+        for (p, q) in a.iter().zip(&b) {
+            assert!((p - q).abs() < 1e-4 * p.abs().max(1.0), "{p} vs {q}");
+        }
+    }
+}

@@ -52,11 +52,11 @@ fn main() {
         (Config::fast(Stage::Outliers, Head::Dense), 256),
     ] {
         let (net, _) = fresh(&config, 1, &dev).unwrap();
-        let folded = std::env::args()
-            .any(|a| a == "--unfolded")
-            .then(|| net.clone())
-            .unwrap_or_else(|| net.folded().unwrap());
-        let net = folded;
+        let net = if std::env::args().any(|a| a == "--unfolded") {
+            net
+        } else {
+            net.folded().unwrap()
+        };
         let x = Tensor::randn(0f32, 0.5, (batch, config.points, 3), &dev).unwrap();
         net.forward_t(&x, false).unwrap();
         let secs = median(

@@ -833,17 +833,17 @@ fn full_point(i: usize, format: &las::point::Format) -> las::Point {
         intensity: (i * 7 % 65536) as u16,
         return_number: (i % 5 + 1) as u8,
         number_of_returns: 5,
-        scan_direction: if i % 2 == 0 {
+        scan_direction: if i.is_multiple_of(2) {
             las::point::ScanDirection::LeftToRight
         } else {
             las::point::ScanDirection::RightToLeft
         },
-        is_edge_of_flight_line: i % 3 == 0,
+        is_edge_of_flight_line: i.is_multiple_of(3),
         classification: las::point::Classification::new((i % 11) as u8 + 1).unwrap(),
-        is_synthetic: i % 4 == 0,
-        is_key_point: i % 5 == 0,
-        is_withheld: i % 6 == 0,
-        is_overlap: format.is_extended && i % 7 == 0,
+        is_synthetic: i.is_multiple_of(4),
+        is_key_point: i.is_multiple_of(5),
+        is_withheld: i.is_multiple_of(6),
+        is_overlap: format.is_extended && i.is_multiple_of(7),
         scanner_channel: if format.is_extended { (i % 4) as u8 } else { 0 },
         scan_angle: if format.is_extended {
             (i % 100) as f32 * 0.006 * 10.0

@@ -92,6 +92,17 @@ fn info_reports_crs_of_real_files() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v[0]["crs"]["wkt"].as_str().unwrap().contains("New Mexico"));
     assert_eq!(v[0]["classification"]["2"], 1000);
+    // GeoTIFF keys: a projected EPSG code, and "user-defined" (32767) that is not one.
+    let dir = f.parent().unwrap();
+    let o = run(&[
+        "info",
+        "--json",
+        dir.join("hexbin-crop.las").to_str().unwrap(),
+        dir.join("autzen_trim.las").to_str().unwrap(),
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v[0]["crs"]["epsg_horizontal"], 32642);
+    assert!(v[1]["crs"]["epsg_horizontal"].is_null() && v[1]["crs"]["wkt"].as_str().unwrap().contains("Lambert"));
 }
 
 #[test]

@@ -167,10 +167,11 @@ fn report(
             crs.wkt = Some(String::from_utf8_lossy(wkt).trim_end_matches('\0').to_string());
         }
         if let Ok(Some(geo)) = h.get_geotiff_crs() {
-            crs.epsg_horizontal = geo
-                .get_projected_crs_geo_key_value()
-                .or_else(|| geo.get_geodetic_crs_geo_key_value());
-            crs.epsg_vertical = geo.get_vertical_crs_geo_key_value();
+            // GeoTIFF's 32767 means "user-defined", not an EPSG code.
+            let epsg = |v: Option<u16>| v.filter(|&c| c != 32767);
+            crs.epsg_horizontal =
+                epsg(geo.get_projected_crs_geo_key_value()).or_else(|| epsg(geo.get_geodetic_crs_geo_key_value()));
+            crs.epsg_vertical = epsg(geo.get_vertical_crs_geo_key_value());
         }
         if crs.wkt.is_some() || crs.epsg_horizontal.is_some() || crs.epsg_vertical.is_some() {
             r.crs = Some(crs);

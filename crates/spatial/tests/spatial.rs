@@ -469,3 +469,48 @@ fn empty_and_single_point_tiles_load() {
     let cloud = t.cloud();
     assert!(cloud.is_empty() || t.core == 0);
 }
+
+#[test]
+fn planned_tiles_fit_the_memory_budget() {
+    use pointclean_spatial::TileBudget;
+    let xyz = random_points(20_000, 8, 100.0, [0.0; 3]);
+    let extent = Bounds::of(xyz.iter().copied()).unwrap();
+    // Room for 2,000 points per tile (core + halo), one worker.
+    let budget = TileBudget {
+        memory_bytes: 2_000 * 100,
+        bytes_per_point: 100,
+        workers: 1,
+    };
+    let tiling = Tiling::plan(extent, xyz.len() as u64, budget, GridMode::Xy, 1.5).unwrap();
+    assert!(tiling.len() >= 10, "{} tiles", tiling.len());
+    let mut w = SpillWriter::new(tiling.clone(), None, 1 << 16).unwrap();
+    w.extend(&(0..xyz.len() as u64).collect::<Vec<_>>(), &xyz).unwrap();
+    let spill = w.finish().unwrap();
+    let largest = (0..tiling.len()).map(|t| spill.load(t).unwrap().len()).max().unwrap();
+    assert!(
+        largest <= 2_000 * 3 / 2,
+        "largest tile holds {largest} points for a budget of 2000"
+    );
+    // Two workers halve the room per tile; a generous budget gives one tile.
+    let two = Tiling::plan(
+        extent,
+        xyz.len() as u64,
+        TileBudget { workers: 2, ..budget },
+        GridMode::Xy,
+        1.5,
+    )
+    .unwrap();
+    assert!(two.len() > tiling.len());
+    let one = Tiling::plan(
+        extent,
+        xyz.len() as u64,
+        TileBudget {
+            memory_bytes: 1 << 30,
+            ..budget
+        },
+        GridMode::Xy,
+        1.5,
+    )
+    .unwrap();
+    assert_eq!(one.len(), 1);
+}

@@ -367,3 +367,26 @@ fn train_writes_a_loadable_model_and_refuses_test_shapes() {
     let o = run(&["train", cfg.to_str().unwrap()]);
     assert_one_line_error(&o, "dragon100k.xyz: one of the paper's test shapes");
 }
+
+#[test]
+fn a_closed_stdout_ends_the_run_quietly() {
+    // `pointclean convert scan.las - | head -1`: the reader leaves early; no panic, no error line, status 0.
+    use std::io::{BufRead, BufReader};
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("scan.las");
+    synthetic::write_scan(&src, 50_000, 9);
+    let mut child = bin()
+        .args(["convert", src.to_str().unwrap(), "-", "--format", "xyz"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    assert!(first.starts_with("# x y z"));
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{:?} {}", o.status, stderr(&o));
+    assert!(stderr(&o).is_empty(), "{}", stderr(&o));
+}

@@ -1,6 +1,21 @@
 //! `pointclean`: the command line. Parses flags into validated options, calls the library crates, and reports
 //! any error as one line (`pointclean: FILE: where: cause`) with a non-zero exit status.
 
+/// `println!` that ends the process quietly when stdout is closed early (`pointclean info f.las | head`), as a
+/// pipeline tool should, instead of panicking.
+macro_rules! println {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout(), $($arg)*) {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+            eprintln!("pointclean: <stdout>: {e}");
+            std::process::exit(1);
+        }
+    }};
+}
+
 mod convert;
 mod evaluate;
 mod info;
@@ -280,6 +295,15 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            // The reader of our stdout went away (`| head`): not an error of ours.
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             // One line: the library errors already name the file and the place; add causes not yet said.
             let mut msg = e.to_string();

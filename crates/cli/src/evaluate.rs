@@ -149,14 +149,32 @@ struct EvalReport {
     outliers: Option<metrics::OutlierScores>,
 }
 
+/// Flags of `pointclean eval`.
+#[derive(Debug, clap::Args)]
 pub struct EvalOptions {
+    /// The clean reference cloud.
+    #[arg(long)]
     pub reference: PathBuf,
+    /// The cloud to score.
+    #[arg(long)]
     pub input: PathBuf,
+    /// True outlier labels (0/1 per line, or a cloud with `outlier` / class 7 points).
+    #[arg(long)]
     pub labels: Option<PathBuf>,
+    /// Predicted outlier flags, same forms as --labels.
+    #[arg(long)]
     pub predicted: Option<PathBuf>,
+    /// A mesh for point-to-surface distances.
+    #[arg(long)]
     pub mesh: Option<PathBuf>,
+    /// Use this many reference points for the Chamfer second term.
+    #[arg(long)]
     pub reference_sample: Option<usize>,
+    /// JSON instead of a table.
+    #[arg(long)]
     pub json: bool,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
     pub threads: usize,
 }
 
@@ -230,12 +248,26 @@ pub const TEST_SHAPES: [&str; 10] = [
     "star_smooth",
 ];
 
+/// Flags of `pointclean bench quality`.
+#[derive(Debug, clap::Args)]
 pub struct BenchOptions {
+    /// Shapes (default: the paper's 10 test shapes in ../shared/data/shapes).
+    #[arg(long, num_args = 1..)]
     pub shapes: Vec<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "bench-quality")]
     pub out: PathBuf,
+    /// Use at most this many points of each shape.
+    #[arg(long)]
     pub max_points: Option<usize>,
+    /// Reference points for the Chamfer second term (default: all).
+    #[arg(long)]
     pub reference_sample: Option<usize>,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// Two noise levels and one outlier set only.
+    #[arg(long)]
     pub quick: bool,
 }
 

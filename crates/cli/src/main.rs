@@ -104,32 +104,7 @@ enum Command {
         seed: u64,
     },
     /// Compare a cleaned cloud with its clean reference: Chamfer, RMSD, point-to-mesh, outlier precision/recall/F1/F2.
-    Eval {
-        /// The clean reference cloud.
-        #[arg(long)]
-        reference: PathBuf,
-        /// The cloud to score.
-        #[arg(long)]
-        input: PathBuf,
-        /// True outlier labels (0/1 per line, or a cloud with `outlier` / class 7 points).
-        #[arg(long)]
-        labels: Option<PathBuf>,
-        /// Predicted outlier flags, same forms as --labels.
-        #[arg(long)]
-        predicted: Option<PathBuf>,
-        /// A mesh for point-to-surface distances.
-        #[arg(long)]
-        mesh: Option<PathBuf>,
-        /// Use this many reference points for the Chamfer second term.
-        #[arg(long)]
-        reference_sample: Option<usize>,
-        /// JSON instead of a table.
-        #[arg(long)]
-        json: bool,
-        /// Worker threads.
-        #[arg(long, default_value_t = 2)]
-        threads: usize,
-    },
+    Eval(evaluate::EvalOptions),
     /// Train one network (outliers or denoising) from a JSON configuration; see docs/TRAINING.md.
     Train {
         /// The configuration file.
@@ -151,26 +126,7 @@ enum Command {
 #[derive(Subcommand, Debug)]
 enum BenchCommand {
     /// The paper's protocol: every method and setting on the test shapes; CSV, Markdown and SVG plots.
-    Quality {
-        /// Shapes (default: the paper's 10 test shapes in ../shared/data/shapes).
-        #[arg(long, num_args = 1..)]
-        shapes: Vec<PathBuf>,
-        /// Output directory.
-        #[arg(long, default_value = "bench-quality")]
-        out: PathBuf,
-        /// Use at most this many points of each shape.
-        #[arg(long)]
-        max_points: Option<usize>,
-        /// Reference points for the Chamfer second term (default: all).
-        #[arg(long)]
-        reference_sample: Option<usize>,
-        /// Worker threads.
-        #[arg(long, default_value_t = 2)]
-        threads: usize,
-        /// Two noise levels and one outlier set only.
-        #[arg(long)]
-        quick: bool,
-    },
+    Quality(evaluate::BenchOptions),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -254,44 +210,11 @@ fn main() -> ExitCode {
             };
             evaluate::corrupt(&input, &output, &options)
         }
-        Command::Eval {
-            reference,
-            input,
-            labels,
-            predicted,
-            mesh,
-            reference_sample,
-            json,
-            threads,
-        } => evaluate::eval(&evaluate::EvalOptions {
-            reference,
-            input,
-            labels,
-            predicted,
-            mesh,
-            reference_sample,
-            json,
-            threads,
-        }),
+        Command::Eval(options) => evaluate::eval(&options),
         Command::Train { config, resume, out } => training::run(&config, resume, out),
         Command::Bench {
-            what:
-                BenchCommand::Quality {
-                    shapes,
-                    out,
-                    max_points,
-                    reference_sample,
-                    threads,
-                    quick,
-                },
-        } => evaluate::bench_quality(&evaluate::BenchOptions {
-            shapes,
-            out,
-            max_points,
-            reference_sample,
-            threads,
-            quick,
-        }),
+            what: BenchCommand::Quality(options),
+        } => evaluate::bench_quality(&options),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

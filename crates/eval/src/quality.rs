@@ -288,29 +288,27 @@ pub fn run(
                     rows.push((c.name(), "default".into(), c.outliers(&pts)));
                 }
                 // The paper's last comparison: the best SOR setting, then the best jet, against the clean shape.
-                let best_sor = rows
-                    .iter()
-                    .filter(|r| r.0 == "sor")
-                    .max_by(|a, b| {
-                        outlier_scores(&labels, &a.2)
-                            .f1
-                            .total_cmp(&outlier_scores(&labels, &b.2).f1)
-                    })
-                    .map(|r| r.1.clone());
-                for (method, setting, flags) in &rows {
-                    let s = outlier_scores(&labels, flags);
-                    let chamfer_after = if Some(setting) == best_sor.as_ref() && method == "sor" {
-                        let kept: Vec<[f64; 3]> = pts.iter().zip(flags).filter(|(_, &f)| !f).map(|(p, _)| *p).collect();
+                // Score every setting once; the best SOR setting (by F1) also feeds the paper's last comparison.
+                let scores: Vec<_> = rows.iter().map(|r| outlier_scores(&labels, &r.2)).collect();
+                let best_sor = (0..rows.len())
+                    .filter(|&i| rows[i].0 == "sor")
+                    .max_by(|&a, &b| scores[a].f1.total_cmp(&scores[b].f1));
+                let kept = |flags: &[bool]| -> Vec<[f64; 3]> {
+                    pts.iter().zip(flags).filter(|(_, &f)| !f).map(|(p, _)| *p).collect()
+                };
+                for (i, (method, setting, flags)) in rows.iter().enumerate() {
+                    let s = scores[i];
+                    let cleaner = cleaners.iter().find(|c| &c.name() == method);
+                    let chamfer_after = if Some(i) == best_sor {
+                        let kept = kept(flags);
                         [24, 64, 128]
                             .iter()
                             .map(|&k| {
                                 cloud_distances(&jet_smooth(&kept, k, t), &clean, options.reference_sample, t).chamfer
                             })
                             .fold(f64::INFINITY, f64::min)
-                    } else if cleaners.iter().any(|c| &c.name() == method) {
-                        let c = cleaners.iter().find(|c| &c.name() == method).expect("cleaner");
-                        let kept: Vec<[f64; 3]> = pts.iter().zip(flags).filter(|(_, &f)| !f).map(|(p, _)| *p).collect();
-                        cloud_distances(&c.denoise(&kept), &clean, options.reference_sample, t).chamfer
+                    } else if let Some(c) = cleaner {
+                        cloud_distances(&c.denoise(&kept(flags)), &clean, options.reference_sample, t).chamfer
                     } else {
                         f64::NAN
                     };

@@ -208,6 +208,29 @@ struct Batch {
     point_mask: Option<Tensor>,
 }
 
+/// A batch whose targets are `width` values per prediction: `[B, width]` (centre head) or `[B, N, width]` (dense).
+fn per_prediction(
+    head: Head,
+    patches: Tensor,
+    point_mask: Tensor,
+    values: Vec<f32>,
+    width: usize,
+    device: &Device,
+) -> candle_core::Result<Batch> {
+    let (b, n) = point_mask.dims2()?;
+    let shape: Vec<usize> = if head == Head::Center {
+        vec![b, width]
+    } else {
+        vec![b, n, width]
+    };
+    Ok(Batch {
+        patches,
+        targets: Tensor::from_vec(values, shape, device)?,
+        target_mask: None,
+        point_mask: Some(point_mask),
+    })
+}
+
 fn make_batches(
     config: &Config,
     options: &TrainOptions,
@@ -264,17 +287,7 @@ fn make_batches(
                         })
                         .collect(),
                 };
-                let shape: Vec<usize> = if config.head == Head::Center {
-                    vec![b, 1]
-                } else {
-                    vec![b, n, 1]
-                };
-                Batch {
-                    patches,
-                    targets: Tensor::from_vec(v, shape, device)?,
-                    target_mask: None,
-                    point_mask: Some(point_mask),
-                }
+                per_prediction(config.head, patches, point_mask, v, 1, device)?
             }
             Stage::Denoise => {
                 let clean = clean_cloud.as_ref().expect("denoising examples carry a clean cloud");
@@ -335,17 +348,7 @@ fn make_batches(
                                 .map_or(ex.noisy[m as usize], |k| clean.xyz()[k.index as usize]);
                             t.extend([0, 1, 2].map(|k| ((q[k] - centre[k]) / ex.radius) as f32));
                         }
-                        let shape: Vec<usize> = if config.head == Head::Center {
-                            vec![b, 3]
-                        } else {
-                            vec![b, n, 3]
-                        };
-                        Batch {
-                            patches,
-                            targets: Tensor::from_vec(t, shape, device)?,
-                            target_mask: None,
-                            point_mask: Some(point_mask),
-                        }
+                        per_prediction(config.head, patches, point_mask, t, 3, device)?
                     }
                 }
             }

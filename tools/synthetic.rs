@@ -86,3 +86,41 @@ pub fn write_scan(path: &Path, n: usize, seed: u64) {
     }
     writer.close().expect("close scan file");
 }
+
+/// The scan with `fraction` of its points turned into outliers, as real scans have them: low points (multipath,
+/// below the ground) and high points (birds, haze), 3–30 m off the surface, classification 1 (unclassified).
+pub fn noisy_scan_points(n: usize, seed: u64, fraction: f64) -> Vec<las::Point> {
+    let mut rng = Rng::new(seed ^ 0x0071_1E25);
+    let mut points = scan_points(n, seed);
+    for p in &mut points {
+        if rng.uniform() < fraction {
+            let off = 3.0 + 27.0 * rng.uniform();
+            p.z += if rng.uniform() < 0.5 { -off } else { off };
+            p.z = (p.z * 100.0).round() / 100.0;
+            p.classification = las::point::Classification::new(1).expect("valid class");
+        }
+    }
+    points
+}
+
+/// Writes `points` as LAS 1.2 point format 3 (LAZ when `path` ends in `.laz`), like [`write_scan`].
+pub fn write_points(path: &Path, points: Vec<las::Point>) {
+    let mut builder = las::Builder::from((1, 2));
+    builder.point_format = las::point::Format::new(3).expect("format 3");
+    builder.point_format.is_compressed = path.extension().is_some_and(|e| e == "laz");
+    let t = |offset| las::Transform { scale: 0.01, offset };
+    builder.transforms = las::Vector {
+        x: t(500_000.0),
+        y: t(4_100_000.0),
+        z: t(0.0),
+    };
+    builder.generating_software = "pointclean synthetic".into();
+    builder.system_identifier = "synthetic scan".into();
+    builder.date = None;
+    let header = builder.into_header().expect("valid header");
+    let mut writer = las::Writer::from_path(path, header).expect("create scan file");
+    for p in points {
+        writer.write_point(p).expect("write point");
+    }
+    writer.close().expect("close scan file");
+}

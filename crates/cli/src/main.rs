@@ -16,6 +16,7 @@ macro_rules! println {
     }};
 }
 
+mod clean;
 mod convert;
 mod evaluate;
 mod info;
@@ -26,6 +27,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
+
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// Clean large 3D scans: outlier removal and denoising with learned networks (PointCleanNet).
 #[derive(Parser, Debug)]
@@ -46,6 +50,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Clean a cloud: outliers classified or removed, noise removed by the networks, every other attribute kept.
+    Clean(Box<clean::CleanArgs>),
     /// Convert between formats, keeping every attribute the target can hold (LAS↔LAS/LAZ is lossless).
     Convert {
         /// Input file (`-` for stdin: PLY or XYZ).
@@ -155,6 +161,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info { files, json } => info::run(&files, json),
+        Command::Clean(args) => clean::run(&args),
         Command::Convert {
             input,
             output,

@@ -196,8 +196,8 @@ impl ExtraKind {
     }
 }
 
-const EXTRA_BYTES_RECORD: u16 = 4;
-const DESCRIPTOR_LEN: usize = 192;
+pub(crate) const EXTRA_BYTES_RECORD: u16 = 4;
+pub(crate) const DESCRIPTOR_LEN: usize = 192;
 
 /// The extra-bytes attributes of a header: from its Extra Bytes VLR where present and consistent, else one
 /// `extra_byte_N` byte per undeclared byte.
@@ -265,7 +265,7 @@ fn scalar_kind(code: u8) -> ExtraKind {
     }
 }
 
-fn type_code(ty: ScalarType) -> u8 {
+pub(crate) fn type_code(ty: ScalarType) -> u8 {
     match ty {
         ScalarType::U8 => 1,
         ScalarType::I8 => 2,

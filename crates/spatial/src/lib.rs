@@ -7,8 +7,8 @@
 //!   ties broken by original index; [`Cloud::patches`] cuts PointCleanNet patches into a [`PatchBatch`]
 //!   (`[B, N, 3]` f32), subsampled reproducibly from the global seed and each centre's original index.
 //! - [`RadiusPolicy`]: relative to the diagonal, absolute, or `Auto` from the density.
-//! - [`Tiling`]: an XY or XYZ grid whose tiles have a core (each point in exactly one) and a halo; [`halo_width`]
-//!   states the width that makes results exact on core points.
+//! - [`Tiling`]: an XY or XYZ grid whose tiles have a core (each point in exactly one) and a halo (the halo rule in
+//!   its module doc says how wide a halo makes results exact on core points).
 //! - [`SpillWriter`] / [`Spill`]: out-of-core binning into zstd-compressed per-tile files; [`Spill::load`] returns a
 //!   tile's core and halo.
 //!
@@ -44,4 +44,4 @@ pub use patch::{patch_rng, PatchBatch, PatchOptions, PatchShape, PADDING};
 pub use radius::{auto_radius, RadiusChoice, RadiusPolicy};
 pub use rng::SplitMix64;
 pub use spill::{Spill, SpillWriter, TilePoints};
-pub use tiling::{halo_width, Bounds, GridMode, TileBudget, TileId, Tiling};
+pub use tiling::{Bounds, GridMode, TileBudget, TileId, Tiling};

@@ -3,9 +3,8 @@
 //!
 //! Halo rule: a neighbourhood query of radius r from a core point only reaches points within r of the core, so a
 //! stage reading radius-r neighbourhoods gives exact results on core points when `halo ≥ r`. Stages compose: a
-//! denoising pass reads patches (r) and then the inflation step reads the neighbours' displacements (r, with the
-//! inflation k-NN capped at r), each of which depended on their own r-neighbourhood. Results for core points are
-//! therefore exact when `halo ≥ (outlier pass + 2 × denoise passes) × r` ([`halo_width`]).
+//! stage whose result at p reads points within ρ₁ of p, followed by one reading the first stage's results within
+//! ρ₂, is exact on the core when `halo ≥ ρ₁ + ρ₂`. The pipeline adds up its stages' reaches this way.
 
 use crate::error::{Error, Result};
 
@@ -65,11 +64,6 @@ impl Bounds {
 
 /// A tile's number, row-major over (x, y, z).
 pub type TileId = usize;
-
-/// Halo width that makes a pipeline's results exact on core points (see the module doc).
-pub fn halo_width(radius: f64, outlier_pass: bool, denoise_passes: usize) -> f64 {
-    (outlier_pass as usize + 2 * denoise_passes) as f64 * radius
-}
 
 /// How tile sizes are chosen when not given.
 #[derive(Debug, Clone, Copy, PartialEq)]

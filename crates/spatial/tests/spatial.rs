@@ -3,8 +3,8 @@
 use std::path::Path;
 
 use pointclean_spatial::{
-    auto_radius, brute, halo_width, Bounds, Cloud, GridMode, Near, PatchBatch, PatchOptions, PatchShape, PointIndex,
-    SpillWriter, SplitMix64, Tiling, PADDING,
+    auto_radius, brute, Bounds, Cloud, GridMode, Near, PatchBatch, PatchOptions, PatchShape, PointIndex, SpillWriter,
+    SplitMix64, Tiling, PADDING,
 };
 
 /// Random points, a share of them on an integer lattice (ties) and some exact duplicates.
@@ -285,7 +285,7 @@ fn halo_rule_makes_tiled_neighbourhoods_exact() {
     whole.patches(&all, &opts, 2, &mut reference);
     let tmp = tempfile::tempdir().unwrap();
     for size in [7.0, 19.0] {
-        let tiling = Tiling::new(extent, size, GridMode::Xy, halo_width(r, false, 0).max(r)).unwrap();
+        let tiling = Tiling::new(extent, size, GridMode::Xy, r).unwrap();
         let mut w = SpillWriter::new(tiling, Some(tmp.path()), 1 << 16).unwrap();
         w.extend(&orig, &xyz).unwrap();
         let spill = w.finish().unwrap();

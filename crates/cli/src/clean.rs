@@ -1,0 +1,255 @@
+//! `pointclean clean`: flags → [`pointclean_pipeline::CleanOptions`], progress bars, the summary line, `--report`.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use pointclean_model::Stage;
+use pointclean_pipeline::{models, CleanOptions, Event, Network, Networks, OutlierMode, Settings};
+use pointclean_spatial::RadiusPolicy;
+
+use crate::progress::Progress;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum OutlierArg {
+    /// Drop outliers (default for PLY/XYZ output).
+    Remove,
+    /// Keep them with the noise class (default for LAS/LAZ output).
+    Classify,
+    /// Keep them unchanged (use with --scores).
+    Keep,
+}
+
+/// Flags of `pointclean clean`.
+#[derive(Args, Debug)]
+pub struct CleanArgs {
+    /// Input cloud (LAS, LAZ, PLY, XYZ, CSV). It is never modified.
+    pub input: PathBuf,
+    /// Output cloud; the format comes from the extension. Written only when the run succeeds.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// What to do with outliers [default: classify for LAS/LAZ, remove otherwise].
+    #[arg(long, value_enum)]
+    pub outliers: Option<OutlierArg>,
+    /// Class given to outliers in classify mode (7 low noise, 18 high noise).
+    #[arg(long, default_value_t = 7)]
+    pub noise_class: u8,
+    /// Also set the withheld flag of outliers (classify mode).
+    #[arg(long)]
+    pub withheld: bool,
+    /// Write each point's outlier probability as an attribute `outlier_score` (PLY property, LAS extra bytes).
+    #[arg(long)]
+    pub scores: bool,
+    /// Denoising passes.
+    #[arg(long, default_value_t = 3)]
+    pub iterations: usize,
+    /// Do not denoise (outliers only).
+    #[arg(long)]
+    pub no_denoise: bool,
+    /// Do not look for outliers (denoise only).
+    #[arg(long)]
+    pub no_outliers: bool,
+    /// Model: `default` (embedded) or a directory with outliers.json / denoise.json (+ .safetensors).
+    #[arg(long, default_value = "default")]
+    pub model: String,
+    /// Outlier network file (a `.json` beside its `.safetensors`), overriding --model.
+    #[arg(long)]
+    pub outlier_model: Option<PathBuf>,
+    /// Denoising network file, overriding --model.
+    #[arg(long)]
+    pub denoise_model: Option<PathBuf>,
+    /// Patch radius: `auto` (from the density), `N%` of the bounding-box diagonal, or a length in file units.
+    #[arg(long, default_value = "auto")]
+    pub radius: String,
+    /// Tile side in file units [default: planned from --memory-limit].
+    #[arg(long)]
+    pub tile_size: Option<f64>,
+    /// Memory budget for tiles in flight: bytes, or with KiB/MiB/GiB.
+    #[arg(long, default_value = "2GiB")]
+    pub memory_limit: String,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Seed of the patch draws: the same seed, input and model give the same output.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Outlier probability above which a point is an outlier.
+    #[arg(long, default_value_t = 0.5)]
+    pub threshold: f32,
+    /// Dense networks: patches per point (more is slower and smoother).
+    #[arg(long, default_value_t = 4.0)]
+    pub coverage: f64,
+    /// Pass points already classified as noise (class 7 or 18) through untouched and unseen by the networks.
+    #[arg(long)]
+    pub skip_noise: bool,
+    /// Write counts, radius, tiles, per-stage seconds, points/s and peak memory as JSON.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Directory for scratch files [default: beside the output].
+    #[arg(long)]
+    pub scratch: Option<PathBuf>,
+}
+
+/// Parses `auto`, `5%`, `0.5`.
+pub fn parse_radius(s: &str) -> Result<RadiusPolicy> {
+    let s = s.trim();
+    if s.eq_ignore_ascii_case("auto") {
+        return Ok(RadiusPolicy::Auto);
+    }
+    let (num, rel) = match s.strip_suffix('%') {
+        Some(n) => (n, true),
+        None => (s, false),
+    };
+    let v: f64 = num
+        .trim()
+        .parse()
+        .with_context(|| format!("--radius {s}: expected auto, N% or a length"))?;
+    if !(v > 0.0 && v.is_finite()) {
+        bail!("--radius {s}: must be positive");
+    }
+    Ok(if rel {
+        RadiusPolicy::Relative(v / 100.0)
+    } else {
+        RadiusPolicy::Absolute(v)
+    })
+}
+
+/// Parses `2GiB`, `512MiB`, `100000`.
+pub fn parse_bytes(s: &str) -> Result<u64> {
+    let t = s.trim();
+    let split = t.find(|c: char| c.is_ascii_alphabetic()).unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let v: f64 = num
+        .trim()
+        .parse()
+        .with_context(|| format!("--memory-limit {s}: expected a number of bytes, KiB, MiB or GiB"))?;
+    let mult = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1u64,
+        "k" | "kb" | "kib" => 1 << 10,
+        "m" | "mb" | "mib" => 1 << 20,
+        "g" | "gb" | "gib" => 1 << 30,
+        u => bail!("--memory-limit {s}: unknown unit {u}"),
+    };
+    if !(v > 0.0 && v.is_finite()) {
+        bail!("--memory-limit {s}: must be positive");
+    }
+    Ok((v * mult as f64) as u64)
+}
+
+fn load(args: &CleanArgs, stage: Stage, file: &Option<PathBuf>) -> Result<Network> {
+    Ok(match file {
+        Some(p) => models::network_from_file(p, stage)?,
+        None => models::network(&args.model, stage)?,
+    })
+}
+
+pub fn run(args: &CleanArgs) -> Result<()> {
+    let radius = parse_radius(&args.radius)?;
+    let memory_limit = parse_bytes(&args.memory_limit)?;
+    let outliers = if args.no_outliers {
+        None
+    } else {
+        Some(load(args, Stage::Outliers, &args.outlier_model)?)
+    };
+    let denoise = if args.no_denoise || args.iterations == 0 {
+        None
+    } else {
+        Some(load(args, Stage::Denoise, &args.denoise_model)?)
+    };
+    for n in outliers.iter().chain(&denoise) {
+        if n.file().training.untrained {
+            eprintln!(
+                "pointclean: warning: the {:?} network was never trained (test weights); results are meaningless",
+                n.stage()
+            );
+        }
+    }
+    let (cancel, flag) = pointclean_pipeline::Cancel::new();
+    // Ctrl-C / SIGTERM: stop at the next piece of work; temporary files and the partial output are removed.
+    let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed));
+    let mut settings = Settings::new(0.0);
+    settings.iterations = args.iterations;
+    settings.seed = args.seed;
+    settings.threshold = args.threshold;
+    settings.coverage = args.coverage;
+    let options = CleanOptions {
+        outliers: args.outliers.map(|o| match o {
+            OutlierArg::Remove => OutlierMode::Remove,
+            OutlierArg::Classify => OutlierMode::Classify,
+            OutlierArg::Keep => OutlierMode::Keep,
+        }),
+        noise_class: args.noise_class,
+        withheld: args.withheld,
+        scores: args.scores,
+        settings,
+        radius,
+        tile_size: args.tile_size,
+        memory_limit,
+        threads: args
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1),
+        skip_classified: args.skip_noise,
+        scratch: args.scratch.clone(),
+        cancel,
+        ..CleanOptions::default()
+    };
+    let networks = Networks {
+        outliers: outliers.as_ref(),
+        denoise: denoise.as_ref(),
+    };
+    let bar: Mutex<Option<Progress>> = Mutex::new(None);
+    let notes: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    let progress = |e: Event| {
+        let mut b = bar.lock().expect("progress lock");
+        match e {
+            Event::Stage { name, total } => {
+                if let Some(p) = b.take() {
+                    p.finish();
+                }
+                *b = Some(Progress::new(name, total));
+            }
+            Event::Advance(n) => {
+                if let Some(p) = b.as_ref() {
+                    p.inc(n);
+                }
+            }
+            Event::Note(s) => notes.lock().expect("notes lock").push(s),
+        }
+    };
+    let result = pointclean_pipeline::clean_file(&args.input, &args.output, &networks, &options, &progress);
+    if let Some(p) = bar.lock().expect("progress lock").take() {
+        p.finish();
+    }
+    let report = result.with_context(|| format!("{}", args.input.display()))?;
+    if let Some(path) = &args.report {
+        let text = serde_json::to_string_pretty(&report).expect("report serialises");
+        std::fs::write(path, text + "\n").with_context(|| format!("{}", path.display()))?;
+    }
+    let mode = match report.outlier_mode {
+        Some(OutlierMode::Remove) => "removed".to_string(),
+        Some(OutlierMode::Classify) => format!("classified {}", args.noise_class),
+        Some(OutlierMode::Keep) => "kept".to_string(),
+        None => "not looked for".to_string(),
+    };
+    eprintln!(
+        "pointclean: clean: {} points in {:.1} s ({:.0} points/s): {} outliers ({mode}), {} moved, {} written; \
+         radius {:.6} ({}), {} tile(s), {} worker(s){}",
+        report.points_in,
+        report.seconds.total,
+        report.points_per_second,
+        report.outliers,
+        report.moved,
+        report.points_out,
+        report.radius,
+        report.radius_reason,
+        report.tiles,
+        report.workers,
+        report.peak_rss_bytes.map_or(String::new(), |b| format!(
+            ", peak memory {:.0} MiB",
+            b as f64 / (1 << 20) as f64
+        )),
+    );
+    Ok(())
+}

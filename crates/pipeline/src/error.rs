@@ -1,0 +1,41 @@
+//! The pipeline's errors: what failed, on which file.
+
+use std::path::PathBuf;
+
+/// Why a run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// Reading or writing a point file.
+    #[error(transparent)]
+    Io(#[from] pointclean_io::Error),
+    /// Tiling, spilling or loading tiles.
+    #[error(transparent)]
+    Spatial(#[from] pointclean_spatial::Error),
+    /// Loading or running a network.
+    #[error(transparent)]
+    Model(#[from] pointclean_model::Error),
+    /// A candle tensor operation.
+    #[error("network: {0}")]
+    Tensor(#[from] candle_core::Error),
+    /// Scratch files.
+    #[error("{}: {source}", path.display())]
+    Scratch {
+        /// The file or directory.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The options do not make a run.
+    #[error("{0}")]
+    Options(String),
+    /// The run was interrupted (Ctrl-C); nothing was written.
+    #[error("interrupted; no output was written")]
+    Cancelled,
+    /// A check of the pipeline's own bookkeeping failed (a bug).
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+/// Results of this crate.
+pub type Result<T> = std::result::Result<T, Error>;

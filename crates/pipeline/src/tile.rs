@@ -1,0 +1,491 @@
+//! The cleaning of one tile (or of a whole in-memory cloud): outlier network → decision → denoising passes with
+//! inflation, computed only where the core needs it.
+//!
+//! ## What a result depends on (and hence how wide the halo must be)
+//! Neighbourhoods are defined once, on the **input positions**: a patch around centre c holds the points within r
+//! of c's input position (subsampled reproducibly), and the inflation step averages over the k = 100 input-position
+//! nearest neighbours within r. Each pass then reads those members' *current* positions. Fixing membership is what
+//! makes tiles exact without an ever-growing halo (points move between passes), and it saves every later pass its
+//! neighbour searches; displacements are small against r, so the members are the ones a fresh search would find.
+//!
+//! With the `dense` head a point's prediction is the mean over the patches that contain it, whose centres are a
+//! reproducible random subset of the points (about `coverage` patches per point; a point that no patch drew gets
+//! its own): it reads points within 2r. The `centre` head reads r. Per pass the inflation adds r. So with reaches
+//! ρ_o (outliers) and ρ_d (denoising, + r for inflation) and T passes, core results are exact when the halo is at
+//! least `ρ_o + T·(ρ_d + r)`: [`Reach::halo`]. Each stage is computed only for the points within the margin the
+//! later stages need, so the halo costs little beyond loading it.
+//!
+//! Every sum runs in the order of the patch centres' original indices and every random draw is keyed by original
+//! index, so a point's result is the same bits in any tile, with any thread count.
+
+use std::time::Instant;
+
+use pointclean_model::Head;
+use pointclean_spatial::{Cloud, Near, PatchBatch, PatchOptions, PatchShape, SplitMix64, PADDING};
+
+use crate::error::{Error, Result};
+use crate::network::Network;
+use crate::Cancel;
+
+/// The networks a run uses.
+#[derive(Clone, Copy)]
+pub struct Networks<'a> {
+    /// The outlier classifier, when outliers are detected.
+    pub outliers: Option<&'a Network>,
+    /// The denoiser, when points are denoised.
+    pub denoise: Option<&'a Network>,
+}
+
+/// The per-point parameters of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    /// Patch radius, in file units.
+    pub radius: f64,
+    /// Denoising passes T (0: none).
+    pub iterations: usize,
+    /// Outlier probability above which a point is an outlier.
+    pub threshold: f32,
+    /// Dense head: the expected number of patches covering a point.
+    pub coverage: f64,
+    /// Inflation: neighbours averaged (PointCleanNet's k = 100), capped at the radius.
+    pub inflation_k: usize,
+    /// Global seed of the patch draws.
+    pub seed: u64,
+    /// Threads for patch cutting and neighbour search inside one tile.
+    pub threads: usize,
+}
+
+impl Settings {
+    /// PointCleanNet's defaults at `radius`: 3 passes, threshold 0.5, k = 100, 4 patches per point.
+    pub fn new(radius: f64) -> Settings {
+        Settings {
+            radius,
+            iterations: 3,
+            threshold: 0.5,
+            coverage: 4.0,
+            inflation_k: 100,
+            seed: 0,
+            threads: 1,
+        }
+    }
+}
+
+/// How far each stage reads, in radii (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reach {
+    /// Outlier stage (0 when it does not run).
+    pub outliers: f64,
+    /// One denoising pass, inflation included (0 when none runs).
+    pub pass: f64,
+    /// Passes.
+    pub passes: usize,
+}
+
+fn head_reach(head: Head) -> f64 {
+    match head {
+        Head::Center => 1.0,
+        Head::Dense => 2.0,
+    }
+}
+
+impl Reach {
+    /// The reach of `networks` run with `iterations` passes.
+    pub fn of(networks: &Networks, iterations: usize) -> Reach {
+        let passes = if networks.denoise.is_some() { iterations } else { 0 };
+        Reach {
+            outliers: networks.outliers.map_or(0.0, |n| head_reach(n.config().head)),
+            pass: networks.denoise.map_or(0.0, |n| head_reach(n.config().head) + 1.0),
+            passes,
+        }
+    }
+
+    /// Halo width making core results exact, in file units for patch radius `radius`.
+    pub fn halo(&self, radius: f64) -> f64 {
+        (self.outliers + self.passes as f64 * self.pass) * radius
+    }
+}
+
+/// Per-stage seconds and counts of one tile.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TileStats {
+    /// Points loaded (core and halo).
+    pub points: usize,
+    /// Core points.
+    pub core: usize,
+    /// Patches through the outlier network.
+    pub outlier_patches: usize,
+    /// Patches through the denoiser (all passes).
+    pub denoise_patches: usize,
+    /// Seconds cutting patches.
+    pub patch_seconds: f64,
+    /// Seconds in the outlier network.
+    pub outlier_seconds: f64,
+    /// Seconds in the denoiser.
+    pub denoise_seconds: f64,
+    /// Seconds building indices and inflation neighbourhoods, and inflating.
+    pub neighbour_seconds: f64,
+}
+
+impl TileStats {
+    /// Adds `other`'s counts and times.
+    pub fn add(&mut self, o: &TileStats) {
+        self.points += o.points;
+        self.core += o.core;
+        self.outlier_patches += o.outlier_patches;
+        self.denoise_patches += o.denoise_patches;
+        self.patch_seconds += o.patch_seconds;
+        self.outlier_seconds += o.outlier_seconds;
+        self.denoise_seconds += o.denoise_seconds;
+        self.neighbour_seconds += o.neighbour_seconds;
+    }
+}
+
+/// What cleaning decided for each core point.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Cleaned {
+    /// New position (the input position for outliers and when nothing moved it).
+    pub xyz: Vec<[f64; 3]>,
+    /// Outlier probability (`NaN` without an outlier stage).
+    pub score: Vec<f32>,
+    /// Outlier decision.
+    pub outlier: Vec<bool>,
+}
+
+/// Points of one tile: the first `core` are its core; `dist[i]` is point i's distance to the core box (0 inside).
+pub struct TileInput<'a> {
+    /// Original indices.
+    pub original: &'a [u64],
+    /// Input positions.
+    pub xyz: &'a [[f64; 3]],
+    /// Distance to the core.
+    pub dist: &'a [f64],
+    /// Core points come first.
+    pub core: usize,
+}
+
+/// Cleans a whole in-memory cloud (every point is core), e.g. for the quality benchmark.
+pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -> Result<(Cleaned, TileStats)> {
+    let original: Vec<u64> = (0..xyz.len() as u64).collect();
+    let dist = vec![0.0; xyz.len()];
+    clean_tile(
+        &TileInput {
+            original: &original,
+            xyz,
+            dist: &dist,
+            core: xyz.len(),
+        },
+        networks,
+        settings,
+        &Cancel::default(),
+    )
+}
+
+/// Cleans one tile; returns the results of its core points.
+pub fn clean_tile(
+    tile: &TileInput,
+    networks: &Networks,
+    s: &Settings,
+    cancel: &Cancel,
+) -> Result<(Cleaned, TileStats)> {
+    let n = tile.xyz.len();
+    let r = s.radius;
+    let reach = Reach::of(networks, s.iterations);
+    let eps = 1e-9 * r;
+    let mut stats = TileStats {
+        points: n,
+        core: tile.core,
+        ..TileStats::default()
+    };
+    // Margin (distance to the core) within which the outlier decisions are needed.
+    let m1 = reach.passes as f64 * reach.pass * r;
+    let mut score = vec![f32::NAN; n];
+    let mut outlier = vec![false; n];
+    if let Some(net) = networks.outliers {
+        let t = Instant::now();
+        let cloud = Cloud::new(tile.xyz.to_vec(), tile.original.to_vec());
+        stats.neighbour_seconds += t.elapsed().as_secs_f64();
+        let need: Vec<bool> = tile.dist.iter().map(|&d| d <= m1 + eps).collect();
+        let pred = predict(net, &cloud, tile.xyz, tile.dist, &need, m1, 0, s, cancel, &mut stats)?;
+        for i in 0..n {
+            if need[i] {
+                score[i] = pred[i];
+                outlier[i] = pred[i] > s.threshold;
+            }
+        }
+    }
+    let mut pos = tile.xyz.to_vec();
+    if let (Some(net), true) = (networks.denoise, reach.passes > 0) {
+        let members: Vec<usize> = (0..n).filter(|&i| !outlier[i] && tile.dist[i] <= m1 + eps).collect();
+        let sub_xyz: Vec<[f64; 3]> = members.iter().map(|&i| tile.xyz[i]).collect();
+        let sub_orig: Vec<u64> = members.iter().map(|&i| tile.original[i]).collect();
+        let sub_dist: Vec<f64> = members.iter().map(|&i| tile.dist[i]).collect();
+        let t = Instant::now();
+        let cloud = Cloud::new(sub_xyz.clone(), sub_orig);
+        let knn_margin = (reach.passes - 1) as f64 * reach.pass * r;
+        let neighbours = inflation_neighbours(&cloud, &sub_dist, knn_margin + eps, s);
+        stats.neighbour_seconds += t.elapsed().as_secs_f64();
+        let mut cur = sub_xyz;
+        for pass in 1..=reach.passes {
+            cancel.check()?;
+            let m_out = (reach.passes - pass) as f64 * reach.pass * r;
+            let need: Vec<bool> = sub_dist.iter().map(|&d| d <= m_out + r + eps).collect();
+            let d = predict(
+                net,
+                &cloud,
+                &cur,
+                &sub_dist,
+                &need,
+                m_out + r,
+                pass as u64,
+                s,
+                cancel,
+                &mut stats,
+            )?;
+            let t = Instant::now();
+            let mut next = cur.clone();
+            for i in 0..cur.len() {
+                if sub_dist[i] > m_out + eps {
+                    continue;
+                }
+                let list = neighbours.of(i);
+                let mut mean = [0f64; 3];
+                for &j in list {
+                    for k in 0..3 {
+                        mean[k] += d[j as usize * 3 + k] as f64;
+                    }
+                }
+                let inv = 1.0 / list.len().max(1) as f64;
+                for k in 0..3 {
+                    let di = d[i * 3 + k] as f64 - mean[k] * inv;
+                    next[i][k] = cur[i][k] + di * r;
+                }
+            }
+            cur = next;
+            stats.neighbour_seconds += t.elapsed().as_secs_f64();
+        }
+        for (j, &i) in members.iter().enumerate() {
+            pos[i] = cur[j];
+        }
+    }
+    pos.truncate(tile.core);
+    score.truncate(tile.core);
+    outlier.truncate(tile.core);
+    Ok((
+        Cleaned {
+            xyz: pos,
+            score,
+            outlier,
+        },
+        stats,
+    ))
+}
+
+/// Inflation neighbourhoods (cloud positions) of the points within `margin` of the core.
+struct Lists {
+    offsets: Vec<usize>,
+    items: Vec<u32>,
+}
+
+impl Lists {
+    fn of(&self, i: usize) -> &[u32] {
+        &self.items[self.offsets[i]..self.offsets[i + 1]]
+    }
+}
+
+fn inflation_neighbours(cloud: &Cloud, dist: &[f64], margin: f64, s: &Settings) -> Lists {
+    let n = cloud.len();
+    let threads = s.threads.clamp(1, n.max(1));
+    let block = n.div_ceil(threads).max(1);
+    let parts: Vec<(Vec<usize>, Vec<u32>)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..n)
+            .step_by(block)
+            .map(|start| {
+                scope.spawn(move || {
+                    let end = (start + block).min(n);
+                    let mut counts = Vec::with_capacity(end - start);
+                    let mut items = Vec::new();
+                    let mut scratch = Vec::new();
+                    let mut near: Vec<Near> = Vec::new();
+                    for i in start..end {
+                        if dist[i] <= margin {
+                            cloud.knn(&cloud.xyz()[i], s.inflation_k, Some(s.radius), &mut scratch, &mut near);
+                            items.extend(near.iter().map(|m| m.index));
+                            counts.push(near.len());
+                        } else {
+                            counts.push(0);
+                        }
+                    }
+                    (counts, items)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().expect("no panic")).collect()
+    });
+    let mut offsets = Vec::with_capacity(n + 1);
+    offsets.push(0);
+    let mut items = Vec::new();
+    for (counts, part) in parts {
+        for c in counts {
+            offsets.push(offsets.last().expect("non-empty") + c);
+        }
+        items.extend(part);
+    }
+    Lists { offsets, items }
+}
+
+/// Is the point with original index `original` a patch centre of `pass` (probability `fraction`)?
+fn is_center(seed: u64, pass: u64, original: u64, fraction: f64) -> bool {
+    let mut rng =
+        SplitMix64::new(seed ^ pass.wrapping_mul(0xA24B_AED4_963E_E407) ^ original.wrapping_mul(0x9FB2_1C65_1E98_DF25));
+    rng.uniform() < fraction
+}
+
+/// One network over the cloud: returns `outputs` values per cloud point, meaningful where `need`.
+///
+/// Patch members are found on the cloud's (input) positions, their coordinates read from `cur`.
+#[allow(clippy::too_many_arguments)]
+fn predict(
+    net: &Network,
+    cloud: &Cloud,
+    cur: &[[f64; 3]],
+    dist: &[f64],
+    need: &[bool],
+    margin: f64,
+    pass: u64,
+    s: &Settings,
+    cancel: &Cancel,
+    stats: &mut TileStats,
+) -> Result<Vec<f32>> {
+    let n = cloud.len();
+    let config = net.config();
+    let outs = config.outputs();
+    let np = config.points;
+    let r = s.radius;
+    let eps = 1e-9 * r;
+    let original = cloud.original();
+    let options = PatchOptions {
+        points: np,
+        shape: PatchShape::Ball { radius: r },
+        seed: s.seed ^ pass.wrapping_mul(0x6A09_E667_F3BC_C909),
+    };
+    let by_original = |mut v: Vec<u32>| {
+        v.sort_unstable_by_key(|&i| original[i as usize]);
+        v
+    };
+    let mut sum = vec![0f64; n * outs];
+    let mut count = vec![0u32; n];
+    let mut batch = PatchBatch::default();
+    let run = |centers: &[u32],
+               own: bool,
+               sum: &mut [f64],
+               count: &mut [u32],
+               stats: &mut TileStats,
+               batch: &mut PatchBatch|
+     -> Result<()> {
+        for chunk in centers.chunks(net.batch()) {
+            cancel.check()?;
+            let t = Instant::now();
+            cloud.patches(chunk, &options, s.threads, batch);
+            for (p, &c) in chunk.iter().enumerate() {
+                let rows = &mut batch.members[p * np..(p + 1) * np];
+                if own && !rows.contains(&c) {
+                    // A point's own patch always holds it (the subsample may have drawn it out).
+                    rows[np - 1] = c;
+                    batch.counts[p] = batch.counts[p].max(np as u32);
+                }
+                let cc = cur[c as usize];
+                for row in 0..np {
+                    let m = batch.members[p * np + row];
+                    let o = (p * np + row) * 3;
+                    if m == PADDING {
+                        batch.xyz[o..o + 3].fill(0.0);
+                        continue;
+                    }
+                    let q = cur[m as usize];
+                    for k in 0..3 {
+                        batch.xyz[o + k] = ((q[k] - cc[k]) / r) as f32;
+                    }
+                }
+            }
+            stats.patch_seconds += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let y = net.predict(&batch.xyz, chunk.len())?;
+            let secs = t.elapsed().as_secs_f64();
+            if outs == 1 {
+                stats.outlier_seconds += secs;
+                stats.outlier_patches += chunk.len();
+            } else {
+                stats.denoise_seconds += secs;
+                stats.denoise_patches += chunk.len();
+            }
+            let rows = net.rows();
+            for (p, &c) in chunk.iter().enumerate() {
+                if rows == 1 || own {
+                    let row = if rows == 1 {
+                        0
+                    } else {
+                        batch.members[p * np..(p + 1) * np]
+                            .iter()
+                            .position(|&m| m == c)
+                            .expect("own patch holds its centre")
+                    };
+                    let v = &y[(p * rows + row) * outs..(p * rows + row + 1) * outs];
+                    let ci = c as usize;
+                    for k in 0..outs {
+                        sum[ci * outs + k] += v[k] as f64;
+                    }
+                    count[ci] += 1;
+                    continue;
+                }
+                for row in 0..np {
+                    let m = batch.members[p * np + row];
+                    if m == PADDING || !need[m as usize] {
+                        continue;
+                    }
+                    let v = &y[(p * rows + row) * outs..(p * rows + row + 1) * outs];
+                    let mi = m as usize;
+                    for k in 0..outs {
+                        sum[mi * outs + k] += v[k] as f64;
+                    }
+                    count[mi] += 1;
+                }
+            }
+        }
+        Ok(())
+    };
+    match config.head {
+        Head::Center => {
+            let centers = by_original((0..n as u32).filter(|&i| need[i as usize]).collect());
+            run(&centers, false, &mut sum, &mut count, stats, &mut batch)?;
+        }
+        Head::Dense => {
+            let fraction = (s.coverage / np as f64).min(1.0);
+            let centers = by_original(
+                (0..n as u32)
+                    .filter(|&i| {
+                        dist[i as usize] <= margin + r + eps && is_center(s.seed, pass, original[i as usize], fraction)
+                    })
+                    .collect(),
+            );
+            run(&centers, false, &mut sum, &mut count, stats, &mut batch)?;
+            let lonely = by_original(
+                (0..n as u32)
+                    .filter(|&i| need[i as usize] && count[i as usize] == 0)
+                    .collect(),
+            );
+            run(&lonely, true, &mut sum, &mut count, stats, &mut batch)?;
+        }
+    }
+    let mut out = vec![f32::NAN; n * outs];
+    for i in 0..n {
+        if need[i] {
+            if count[i] == 0 {
+                return Err(Error::Internal(format!("point {} got no prediction", original[i])));
+            }
+            for k in 0..outs {
+                out[i * outs + k] = (sum[i * outs + k] / count[i] as f64) as f32;
+            }
+        }
+    }
+    Ok(out)
+}

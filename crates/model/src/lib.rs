@@ -17,12 +17,14 @@
 #![deny(missing_docs)]
 
 mod error;
+pub mod infer;
 pub mod loss;
 mod pcpnet;
 pub mod train;
 mod weights;
 
 pub use error::{Error, Result};
+pub use infer::Inference;
 pub use pcpnet::{
     fresh, init_weights, parameter_count, quaternion_to_rotation, Config, Head, Output, PcpNet, Pooling, Stage,
 };

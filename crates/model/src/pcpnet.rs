@@ -346,7 +346,64 @@ pub struct PcpNet {
     out: Linear,
 }
 
+/// A folded ResBlock's layers (for [`crate::infer`]).
+pub(crate) struct ResBlockWeights {
+    pub l1: Linear,
+    pub l2: Linear,
+    pub shortcut: Option<Linear>,
+}
+
+/// A folded STN's layers.
+pub(crate) struct StnWeights {
+    pub point: Vec<ResBlockWeights>,
+    pub fc: Vec<ResBlockWeights>,
+    pub out: Linear,
+}
+
+/// A folded network's layers.
+pub(crate) struct PcpWeights {
+    pub qstn: Option<StnWeights>,
+    pub local: Vec<ResBlockWeights>,
+    pub fstn: Option<StnWeights>,
+    pub global: Vec<ResBlockWeights>,
+    pub head: Vec<ResBlockWeights>,
+    pub out: Linear,
+}
+
+fn mlp_weights(m: &Mlp) -> Vec<ResBlockWeights> {
+    m.0.iter()
+        .map(|b| {
+            debug_assert!(b.bn1.is_none() && b.bn2.is_none(), "folded");
+            ResBlockWeights {
+                l1: b.l1.clone(),
+                l2: b.l2.clone(),
+                shortcut: b.shortcut.as_ref().map(|(l, _)| l.clone()),
+            }
+        })
+        .collect()
+}
+
+fn stn_weights(s: &Stn) -> StnWeights {
+    StnWeights {
+        point: mlp_weights(&s.point),
+        fc: mlp_weights(&s.fc),
+        out: s.out.clone(),
+    }
+}
+
 impl PcpNet {
+    /// The layers of a folded network.
+    pub(crate) fn weights(&self) -> PcpWeights {
+        PcpWeights {
+            qstn: self.qstn.as_ref().map(stn_weights),
+            local: mlp_weights(&self.local),
+            fstn: self.fstn.as_ref().map(stn_weights),
+            global: mlp_weights(&self.global),
+            head: mlp_weights(&self.head),
+            out: self.out.clone(),
+        }
+    }
+
     /// Builds the network; weights come from `vb` (a [`VarMap`] for training, safetensors for inference).
     pub fn new(config: &Config, vb: VarBuilder) -> Result<PcpNet> {
         let m = config.bn_momentum;

@@ -1,42 +1,28 @@
-//! A trained network ready for inference: batch-norm folded, fixed-size batches (so that a patch's prediction is
-//! the same bits whichever batch it travels in), predictions per patch row.
+//! A trained network ready for inference: batch-norm folded, run by [`pointclean_model::Inference`] (plain
+//! matmuls, fixed-size groups, so a patch's prediction is the same bits whichever batch it travels in).
 
-use candle_core::{Device, Tensor};
-use pointclean_model::{Config, Head, ModelFile, PcpNet, Stage};
+use pointclean_model::{Config, Head, Inference, ModelFile, PcpNet, Stage};
 
 use crate::error::Result;
 
 /// One network of the pipeline.
 pub struct Network {
-    net: PcpNet,
+    net: Inference,
     file: ModelFile,
     batch: usize,
 }
 
-/// Bytes of activations one batch may take (the batch size follows from the widest layer).
-const BATCH_BYTES: usize = 48 << 20;
+/// Patches cut and predicted per call (activations live per group inside [`Inference`], so this only sizes the
+/// patch buffer: 512 × N × 3 floats).
+const BATCH: usize = 512;
 
 impl Network {
     /// Prepares `net` (as loaded with its `file`) for inference.
     pub fn new(net: &PcpNet, file: ModelFile) -> Result<Network> {
-        let c = &file.config;
-        let widest = c
-            .qstn
-            .iter()
-            .flat_map(|(a, _)| a.iter())
-            .chain(c.fstn.iter().flat_map(|(a, _)| a.iter()))
-            .chain(&c.local)
-            .chain(&c.global)
-            .chain(&c.head_widths)
-            .copied()
-            .max()
-            .unwrap_or(64)
-            .max(c.global.last().copied().unwrap_or(0) + c.local.last().copied().unwrap_or(0));
-        let batch = (BATCH_BYTES / (c.points * widest * 4 * 4).max(1)).clamp(4, 256);
         Ok(Network {
-            net: net.folded()?,
+            net: Inference::new(net)?,
             file,
-            batch,
+            batch: BATCH,
         })
     }
 
@@ -68,21 +54,9 @@ impl Network {
         }
     }
 
-    /// Runs `patches` (`count` patches, `[count, N, 3]` f32, `count ≤ batch()`), zero-padded to a full batch;
-    /// returns `count × rows() × outputs` values.
-    pub fn predict(&self, patches: &[f32], count: usize) -> Result<Vec<f32>> {
-        let n = self.file.config.points;
-        assert!(count <= self.batch && patches.len() == count * n * 3);
-        let mut full = patches.to_vec();
-        full.resize(self.batch * n * 3, 0.0);
-        let x = Tensor::from_vec(full, (self.batch, n, 3), &Device::Cpu)?;
-        let y = self
-            .net
-            .forward_t(&x, false)?
-            .prediction
-            .flatten_all()?
-            .to_vec1::<f32>()?;
-        let per = self.rows() * self.file.config.outputs();
-        Ok(y[..count * per].to_vec())
+    /// Runs `patches` (`count` patches, `[count, N, 3]` f32) on `threads` threads; returns
+    /// `count × rows() × outputs` values.
+    pub fn predict(&self, patches: &[f32], count: usize, threads: usize) -> Vec<f32> {
+        self.net.predict(patches, count, threads)
     }
 }

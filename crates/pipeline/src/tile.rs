@@ -409,7 +409,7 @@ fn predict(
             }
             stats.patch_seconds += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let y = net.predict(&batch.xyz, chunk.len())?;
+            let y = net.predict(&batch.xyz, chunk.len(), s.threads);
             let secs = t.elapsed().as_secs_f64();
             if outs == 1 {
                 stats.outlier_seconds += secs;

@@ -1,0 +1,108 @@
+//! The candle-free inference engine against candle's own forward pass.
+
+use candle_core::{Device, Tensor};
+use pointclean_model::{fresh, Config, Head, Inference, Stage};
+
+fn patches(b: usize, n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed;
+    let mut v: Vec<f32> = (0..b * n * 3)
+        .map(|_| {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 33) as f32 / (1u64 << 31) as f32) * 2.0 - 1.0
+        })
+        .collect();
+    // Zero padding rows, as short patches have.
+    for p in 0..b {
+        for r in n - n / 4..n {
+            v[(p * n + r) * 3..(p * n + r + 1) * 3].fill(0.0);
+        }
+    }
+    v
+}
+
+#[test]
+fn inference_matches_candle_for_every_preset_head_and_stage() {
+    for preset in ["tiny", "fast"] {
+        for stage in [Stage::Outliers, Stage::Denoise] {
+            for head in [Head::Center, Head::Dense] {
+                let config = match preset {
+                    "tiny" => Config::tiny(stage, head),
+                    _ => Config::fast(stage, head),
+                };
+                let (net, _vars) = fresh(&config, 7, &Device::Cpu).unwrap();
+                let b = 37;
+                let n = config.points;
+                let x = patches(b, n, 3);
+                let t = Tensor::from_vec(x.clone(), (b, n, 3), &Device::Cpu).unwrap();
+                let want = net
+                    .folded()
+                    .unwrap()
+                    .forward_t(&t, false)
+                    .unwrap()
+                    .prediction
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap();
+                let inf = Inference::new(&net).unwrap();
+                for threads in [1, 3] {
+                    let got = inf.predict(&x, b, threads);
+                    assert_eq!(got.len(), want.len());
+                    let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+                    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1.0);
+                    assert!(
+                        worst <= 1e-4 * scale,
+                        "{preset} {stage:?} {head:?} threads {threads}: differs by {worst} (scale {scale})"
+                    );
+                }
+                // A patch's prediction does not depend on its batch.
+                let one = inf.predict(&x[..n * 3], 1, 1);
+                let all = inf.predict(&x, b, 2);
+                assert_eq!(
+                    one[..],
+                    all[..one.len()],
+                    "{preset} {stage:?} {head:?}: batch-independent"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_paper_preset_matches_too() {
+    let config = Config::paper(Stage::Denoise, Head::Center);
+    let (net, _vars) = fresh(&config, 9, &Device::Cpu).unwrap();
+    let b = 3;
+    let x = patches(b, config.points, 5);
+    let t = Tensor::from_vec(x.clone(), (b, config.points, 3), &Device::Cpu).unwrap();
+    let want = net
+        .folded()
+        .unwrap()
+        .forward_t(&t, false)
+        .unwrap()
+        .prediction
+        .flatten_all()
+        .unwrap();
+    let want = want.to_vec1::<f32>().unwrap();
+    let got = Inference::new(&net).unwrap().predict(&x, b, 2);
+    let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1.0);
+    assert!(worst <= 1e-4 * scale, "paper: differs by {worst}");
+}
+
+#[test]
+fn a_trained_network_with_real_rotations_matches_too() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipeline/models/default/denoise.json");
+    let (net, file) = pointclean_model::ModelFile::load(&path, &Device::Cpu).unwrap();
+    let b = 20;
+    let n = file.config.points;
+    let x = patches(b, n, 11);
+    let t = Tensor::from_vec(x.clone(), (b, n, 3), &Device::Cpu).unwrap();
+    let out = net.folded().unwrap().forward_t(&t, false).unwrap();
+    let r = out.rotation.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    assert!(r[1].abs() > 1e-3 || r[2].abs() > 1e-3, "the trained QSTN rotates");
+    let want = out.prediction.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let got = Inference::new(&net).unwrap().predict(&x, b, 2);
+    let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    assert!(worst <= 1e-4, "trained denoiser: differs by {worst}");
+}

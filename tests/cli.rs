@@ -390,3 +390,110 @@ fn a_closed_stdout_ends_the_run_quietly() {
     assert!(o.status.success(), "{:?} {}", o.status, stderr(&o));
     assert!(stderr(&o).is_empty(), "{}", stderr(&o));
 }
+
+#[test]
+fn clean_runs_on_the_sample_with_the_default_model_and_reports() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sample = repo().join("tests/data/sample_scan.laz");
+    let out = tmp.path().join("cleaned.laz");
+    let report = tmp.path().join("report.json");
+    let o = run(&[
+        "clean",
+        sample.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("points/s") && err.contains("1000 points"),
+        "summary: {err}"
+    );
+    assert!(
+        !err.contains("never trained"),
+        "the default model is a trained one: {err}"
+    );
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["points_in"], 1000);
+    assert_eq!(r["points_out"], 1000, "classify mode writes every point");
+    assert_eq!(r["outlier_mode"], "classify");
+    assert!(r["radius"].as_f64().unwrap() > 0.0);
+    let o = run(&["info", out.to_str().unwrap()]);
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stdout).contains("1000"));
+}
+
+#[test]
+fn clean_refuses_bad_input_and_its_own_input_in_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    // Truncated LAS: the header promises more records than the file holds.
+    let las = tmp.path().join("scan.las");
+    synthetic::write_scan(&las, 500, 1);
+    let mut bytes = std::fs::read(&las).unwrap();
+    bytes.truncate(bytes.len() - 200);
+    let bad = tmp.path().join("bad.las");
+    std::fs::write(&bad, &bytes).unwrap();
+    let out = tmp.path().join("out.las");
+    let o = run(&["clean", bad.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    assert_one_line_error(&o, "bad.las");
+    assert!(!out.exists(), "no output on failure");
+    assert_eq!(std::fs::read(&bad).unwrap(), bytes, "input untouched");
+    // Its own input, spelt differently.
+    let before = std::fs::read(&las).unwrap();
+    let same = format!("{}/./scan.las", tmp.path().display());
+    let o = run(&["clean", las.to_str().unwrap(), "-o", &same]);
+    assert_one_line_error(&o, "refusing to overwrite");
+    assert_eq!(std::fs::read(&las).unwrap(), before);
+    // Flags that make no run.
+    let o = run(&[
+        "clean",
+        las.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--radius=-3",
+    ]);
+    assert_one_line_error(&o, "--radius");
+    let o = run(&[
+        "clean",
+        las.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--memory-limit",
+        "2 parsecs",
+    ]);
+    assert_one_line_error(&o, "--memory-limit");
+    let left: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(left.len(), 2, "only the two inputs remain: {left:?}");
+}
+
+#[test]
+fn clean_removes_outliers_from_ply_by_default_and_writes_scores() {
+    let tmp = tempfile::tempdir().unwrap();
+    let las = tmp.path().join("scan.las");
+    synthetic::write_points(&las, synthetic::noisy_scan_points(3000, 2, 0.05));
+    let ply = tmp.path().join("clean.ply");
+    let o = run(&[
+        "clean",
+        las.to_str().unwrap(),
+        "-o",
+        ply.to_str().unwrap(),
+        "--scores",
+        "--no-denoise",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (info, all) = pointclean_io::read_all(&ply).unwrap();
+    let s = info.schema.find("outlier_score").expect("score attribute");
+    let pointclean_io::Attributes::Columns(cols) = &all.attributes else {
+        unreachable!()
+    };
+    assert!(all.len() < 3000, "remove mode drops the outliers it found");
+    assert!(
+        cols[s].iter().all(|&v| (0.0..=0.5).contains(&v)),
+        "only inliers are left"
+    );
+}

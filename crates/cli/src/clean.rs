@@ -222,7 +222,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     if let Some(p) = bar.lock().expect("progress lock").take() {
         p.finish();
     }
-    let report = result.with_context(|| format!("{}", args.input.display()))?;
+    let report = result?;
     if let Some(path) = &args.report {
         let text = serde_json::to_string_pretty(&report).expect("report serialises");
         std::fs::write(path, text + "\n").with_context(|| format!("{}", path.display()))?;

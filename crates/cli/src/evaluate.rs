@@ -269,6 +269,58 @@ pub struct BenchOptions {
     /// Two noise levels and one outlier set only.
     #[arg(long)]
     pub quick: bool,
+    /// Our model: `default` (embedded) or a model directory (outliers.json / denoise.json).
+    #[arg(long, default_value = "default")]
+    pub model: String,
+    /// Leave out our networks (classic baselines only).
+    #[arg(long)]
+    pub skip_ours: bool,
+    /// Leave out the classic baselines (our networks and the input only).
+    #[arg(long)]
+    pub skip_baselines: bool,
+    /// Add the baseline rows of an earlier run's quality.csv (same protocol; checked on the input rows).
+    #[arg(long)]
+    pub baselines_from: Option<PathBuf>,
+    /// Denoising passes of our networks.
+    #[arg(long, default_value_t = 3)]
+    pub iterations: usize,
+}
+
+/// Our networks as a quality-bench method: the paper's protocol puts every shape at unit diagonal, so the patch
+/// radius is 0.05, as in training.
+struct Ours {
+    name: String,
+    outliers: pointclean_pipeline::Network,
+    denoise: pointclean_pipeline::Network,
+    settings: pointclean_pipeline::Settings,
+}
+
+impl quality::Cleaner for Ours {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn denoise(&self, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
+        let nets = pointclean_pipeline::Networks {
+            outliers: None,
+            denoise: Some(&self.denoise),
+        };
+        pointclean_pipeline::clean_cloud(points, &nets, &self.settings)
+            .expect("in-memory cleaning of a generated cloud")
+            .0
+            .xyz
+    }
+
+    fn outliers(&self, points: &[[f64; 3]]) -> Vec<bool> {
+        let nets = pointclean_pipeline::Networks {
+            outliers: Some(&self.outliers),
+            denoise: None,
+        };
+        pointclean_pipeline::clean_cloud(points, &nets, &self.settings)
+            .expect("in-memory cleaning of a generated cloud")
+            .0
+            .outlier
+    }
 }
 
 pub fn bench_quality(o: &BenchOptions) -> Result<()> {
@@ -284,6 +336,25 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         }
     }
     let mut options = quality::QualityOptions::paper(shapes);
+    options.baselines = !o.skip_baselines;
+    let ours = if o.skip_ours {
+        None
+    } else {
+        let mut settings = pointclean_pipeline::Settings::new(0.05);
+        settings.iterations = o.iterations;
+        settings.threads = o.threads;
+        Some(Ours {
+            name: if o.model == "default" {
+                "pointcleannet".into()
+            } else {
+                format!("pointcleannet ({})", o.model)
+            },
+            outliers: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Outliers)?,
+            denoise: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Denoise)?,
+            settings,
+        })
+    };
+    let cleaners: Vec<&dyn quality::Cleaner> = ours.iter().map(|c| c as &dyn quality::Cleaner).collect();
     options.max_points = o.max_points;
     options.reference_sample = o.reference_sample;
     options.threads = o.threads;
@@ -293,12 +364,17 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
     }
     std::fs::create_dir_all(&o.out).with_context(|| format!("{}: cannot create", o.out.display()))?;
     let start = std::time::Instant::now();
-    let report = quality::run(&options, &[], |what| {
+    let mut report = quality::run(&options, &cleaners, |what| {
         eprintln!(
             "pointclean: bench quality: {what} ({:.0} s)",
             start.elapsed().as_secs_f64()
         )
     })?;
+    if let Some(path) = &o.baselines_from {
+        let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+        let earlier = quality::from_csv(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        quality::merge(&mut report, earlier).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
     let write = |name: &str, text: String| -> Result<()> {
         let p = o.out.join(name);
         std::fs::write(&p, text).with_context(|| format!("{}: cannot write", p.display()))

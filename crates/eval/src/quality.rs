@@ -39,6 +39,8 @@ pub struct QualityOptions {
     pub threads: usize,
     /// Seed of every corruption.
     pub seed: u64,
+    /// Run the classic baselines (off: only the input and the given cleaners).
+    pub baselines: bool,
 }
 
 impl QualityOptions {
@@ -53,6 +55,7 @@ impl QualityOptions {
             reference_sample: None,
             threads: 2,
             seed: 2019,
+            baselines: true,
         }
     }
 }
@@ -247,7 +250,7 @@ pub fn run(
                 });
             };
             push("input", "-", &noisy, 0.0);
-            for (m, s) in denoise_settings() {
+            for (m, s) in denoise_settings().into_iter().filter(|_| options.baselines) {
                 let start = Instant::now();
                 let out = run_denoiser(m, &s, &noisy, t);
                 push(m, &s, &out, start.elapsed().as_secs_f64());
@@ -279,6 +282,7 @@ pub fn run(
                 );
                 let mut rows: Vec<(String, String, Vec<bool>)> = outlier_settings()
                     .into_iter()
+                    .filter(|_| options.baselines)
                     .map(|(m, s)| {
                         let flags = run_outliers(m, &s, &pts, t);
                         (m.to_string(), s, flags)
@@ -491,6 +495,94 @@ pub fn markdown(report: &QualityReport, options: &QualityOptions) -> String {
 }
 
 /// CSV of every row (denoising, then outliers).
+/// Reads back what [`csv`] wrote (to combine a baselines-only run with a later run of other methods).
+pub fn from_csv(text: &str) -> Result<QualityReport, String> {
+    let mut report = QualityReport::default();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        let bad = |what: &str| format!("line {}: {what}", i + 1);
+        if f.len() != 14 {
+            return Err(bad("expected 14 fields"));
+        }
+        let num = |s: &str| -> Result<f64, String> {
+            if s.is_empty() {
+                Ok(f64::NAN)
+            } else {
+                s.parse::<f64>().map_err(|e| bad(&format!("{s}: {e}")))
+            }
+        };
+        match f[0] {
+            "denoise" => report.denoise.push(DenoiseRow {
+                shape: f[1].into(),
+                level: num(f[2])?,
+                method: f[4].into(),
+                setting: f[5].into(),
+                chamfer: num(f[6])?,
+                rmsd: num(f[7])?,
+                seconds: num(f[13])?,
+            }),
+            "outliers" => report.outliers.push(OutlierRow {
+                shape: f[1].into(),
+                kind: f[3].into(),
+                level: num(f[2])?,
+                method: f[4].into(),
+                setting: f[5].into(),
+                precision: num(f[8])?,
+                recall: num(f[9])?,
+                f1: num(f[10])?,
+                f2: num(f[11])?,
+                chamfer_after: num(f[12])?,
+            }),
+            t => return Err(bad(&format!("unknown table {t}"))),
+        }
+    }
+    Ok(report)
+}
+
+/// Adds `earlier`'s rows for methods `report` does not have. Both runs must have measured the same inputs: the
+/// `input` rows must agree (same shapes, levels, seeds), else an error says where they differ.
+pub fn merge(report: &mut QualityReport, earlier: QualityReport) -> Result<(), String> {
+    for r in earlier.denoise.iter().filter(|r| r.method == "input") {
+        if let Some(mine) = report
+            .denoise
+            .iter()
+            .find(|m| m.method == "input" && m.shape == r.shape && m.level == r.level)
+        {
+            let rel = (mine.chamfer - r.chamfer).abs() / r.chamfer.abs().max(1e-30);
+            if rel > 1e-9 && (mine.chamfer - r.chamfer).abs() > 1e-15 {
+                return Err(format!(
+                    "{} at noise {}: input Chamfer {} here, {} in the earlier run: not the same protocol",
+                    r.shape, r.level, mine.chamfer, r.chamfer
+                ));
+            }
+        }
+    }
+    let shapes: std::collections::HashSet<String> = report.denoise.iter().map(|r| r.shape.clone()).collect();
+    let have: std::collections::HashSet<String> = report
+        .denoise
+        .iter()
+        .map(|r| r.method.clone())
+        .chain(report.outliers.iter().map(|r| r.method.clone()))
+        .collect();
+    report.denoise.extend(
+        earlier
+            .denoise
+            .into_iter()
+            .filter(|r| !have.contains(&r.method) && shapes.contains(&r.shape)),
+    );
+    report.outliers.extend(
+        earlier
+            .outliers
+            .into_iter()
+            .filter(|r| !have.contains(&r.method) && shapes.contains(&r.shape)),
+    );
+    Ok(())
+}
+
+/// The report as CSV, one row per measurement.
 pub fn csv(report: &QualityReport) -> String {
     let mut s = String::from(
         "table,shape,level,kind,method,setting,chamfer,rmsd,precision,recall,f1,f2,chamfer_after,seconds\n",

@@ -98,6 +98,12 @@ impl Default for CleanOptions {
     }
 }
 
+/// `auto` radius: the median ball holds this many patches' worth of points (5 × 128 = 640 for the fast preset).
+/// That is the density the networks were trained at: the 100k-point training shapes hold ~600 points within
+/// r = 5% of their diagonal, so a patch is a random fifth of its ball and is zero-padded only where points are
+/// sparse — which is itself a cue the outlier network learned.
+pub const AUTO_BALL_PATCHES: usize = 5;
+
 /// Bytes a point costs while its tile is cleaned (positions, two indices, inflation lists, sums): measured
 /// against the peak RSS of `benches/pipeline.rs`, with margin.
 pub const BYTES_PER_POINT: u64 = 800;
@@ -394,10 +400,13 @@ pub fn clean_file(
 
     if let Some(extent) = bounds {
         // 2. Radius and tiling.
-        let points = networks
-            .denoise
-            .or(networks.outliers)
-            .map_or(128, |n| n.config().points);
+        // `auto`: the median ball holds AUTO_BALL_PATCHES patches' worth of points, the density the networks were
+        // trained at (see AUTO_BALL_PATCHES).
+        let points = AUTO_BALL_PATCHES
+            * networks
+                .denoise
+                .or(networks.outliers)
+                .map_or(128, |n| n.config().points);
         let choice = options
             .radius
             .resolve(

@@ -21,6 +21,7 @@ mod convert;
 mod evaluate;
 mod info;
 mod progress;
+mod throughput;
 mod training;
 
 use std::path::PathBuf;
@@ -133,6 +134,8 @@ enum Command {
 enum BenchCommand {
     /// The paper's protocol: every method and setting on the test shapes; CSV, Markdown and SVG plots.
     Quality(evaluate::BenchOptions),
+    /// Points/s and peak memory of `clean` per preset on generated scans (100k, 1M, 5M points by default).
+    Throughput(throughput::ThroughputOptions),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -222,6 +225,9 @@ fn main() -> ExitCode {
         Command::Bench {
             what: BenchCommand::Quality(options),
         } => evaluate::bench_quality(&options),
+        Command::Bench {
+            what: BenchCommand::Throughput(options),
+        } => throughput::run(&options),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -56,6 +56,10 @@ struct TrainConfig {
     /// Patch radius as a fraction of the unit diagonal.
     #[serde(default = "default_radius")]
     radius: f64,
+    /// BatchNorm momentum of the running statistics, overriding the preset's (the reference's 0.01 lags far behind
+    /// the weights in a short run; inference uses those statistics).
+    #[serde(default)]
+    bn_momentum: Option<f64>,
     /// Training settings.
     #[serde(default)]
     options: Option<TrainOptions>,
@@ -254,7 +258,7 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
     if let Some(o) = out_override {
         tc.out = o;
     }
-    let config = match tc.preset.as_str() {
+    let mut config = match tc.preset.as_str() {
         "paper" => Config::paper(tc.stage, tc.head),
         "fast" => Config::fast(tc.stage, tc.head),
         "tiny" => Config::tiny(tc.stage, tc.head),
@@ -263,6 +267,9 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
             config_path.display()
         ),
     };
+    if let Some(m) = tc.bn_momentum {
+        config.bn_momentum = m;
+    }
     let shapes = expand(&tc.shapes)?;
     let validation = expand(&tc.validation)?;
     if !tc.allow_test_shapes {

@@ -71,6 +71,17 @@ pub enum DenoiseLoss {
     NearestClean,
 }
 
+/// The outlier loss.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutlierLoss {
+    /// L_o = |õ − o|, the paper's.
+    #[default]
+    L1,
+    /// Binary cross-entropy: the same optimum, but its gradient does not vanish where the sigmoid saturates.
+    Bce,
+}
+
 /// Training settings (a JSON file for `pointclean train`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainOptions {
@@ -84,6 +95,9 @@ pub struct TrainOptions {
     pub optimizer: OptimizerKind,
     /// Denoising loss.
     pub denoise_loss: DenoiseLoss,
+    /// Outlier loss.
+    #[serde(default)]
+    pub outlier_loss: OutlierLoss,
     /// α of L_a.
     pub alpha: f64,
     /// Seed of the weights, the patch centres and the subsampling.
@@ -105,6 +119,7 @@ impl Default for TrainOptions {
                 weight_decay: 1e-4,
             },
             denoise_loss: DenoiseLoss::NearestFarthest,
+            outlier_loss: OutlierLoss::L1,
             alpha: 0.99,
             seed: 1,
             early_stop: None,
@@ -362,15 +377,24 @@ fn batch_loss(net: &PcpNet, batch: &Batch, options: &TrainOptions, train: bool) 
     let config = net.config();
     let pred = net.forward_t(&batch.patches, train)?.prediction;
     match config.stage {
-        Stage::Outliers => match config.head {
-            Head::Center => loss::outlier_l1(&pred, &batch.targets),
-            Head::Dense => {
-                let mask = batch.point_mask.as_ref().expect("point mask").unsqueeze(2)?;
-                let err = (pred - &batch.targets)?.abs()?.mul(&mask)?.sum_all()?;
-                let total = mask.sum_all()?.to_scalar::<f32>()?.max(1.0);
-                err / total as f64
+        Stage::Outliers => {
+            let err = match options.outlier_loss {
+                OutlierLoss::L1 => (&pred - &batch.targets)?.abs()?,
+                OutlierLoss::Bce => {
+                    let p = pred.clamp(1e-6f32, 1.0 - 1e-6)?;
+                    let t = &batch.targets;
+                    ((t * p.log()?)? + ((t.ones_like()? - t)? * (p.ones_like()? - &p)?.log()?)?)?.neg()?
+                }
+            };
+            match config.head {
+                Head::Center => err.mean_all(),
+                Head::Dense => {
+                    let mask = batch.point_mask.as_ref().expect("point mask").unsqueeze(2)?;
+                    let total = mask.sum_all()?.to_scalar::<f32>()?.max(1.0);
+                    err.mul(&mask)?.sum_all()? / total as f64
+                }
             }
-        },
+        }
         Stage::Denoise => {
             // Predicted positions in the patch frame: the centre is at the origin; dense points at their input.
             let pos = match config.head {

@@ -1,0 +1,154 @@
+//! `pointclean bench throughput`: points/s and memory of `clean` per preset on generated scans of given sizes.
+//!
+//! Each size is a synthetic airborne scan (`tools/synthetic.rs`: rolling ground, a building, 5 cm noise, 2 %
+//! outliers 3–30 m off the surface) written as LAS in a scratch directory and cleaned end to end (outliers +
+//! `--iterations` passes) with each preset: `fast` is the shipped default model; `paper` is the reference
+//! architecture with untrained weights (speed does not depend on the weights), run on `--paper-points` only.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use pointclean_model::{fresh, Config, Head, ModelFile, Stage, TrainingInfo, FORMAT_VERSION};
+use pointclean_pipeline::{clean_file, models, CleanOptions, Network, Networks, Report, Settings};
+use serde::Serialize;
+
+#[path = "../../../tools/synthetic.rs"]
+mod synthetic;
+
+/// Flags of `pointclean bench throughput`.
+#[derive(Debug, Args)]
+pub struct ThroughputOptions {
+    /// Scan sizes in points.
+    #[arg(long, value_delimiter = ',', default_value = "100000,1000000,5000000")]
+    pub sizes: Vec<usize>,
+    /// Presets: `fast` (the default model) and/or `paper`.
+    #[arg(long, value_delimiter = ',', default_value = "fast,paper")]
+    pub presets: Vec<String>,
+    /// Points of the scan the `paper` preset cleans (it costs ~4 GFLOP per patch).
+    #[arg(long, default_value_t = 2000)]
+    pub paper_points: usize,
+    /// Denoising passes.
+    #[arg(long, default_value_t = 3)]
+    pub iterations: usize,
+    /// Worker threads.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Memory budget, bytes.
+    #[arg(long, default_value_t = 2 << 30)]
+    pub memory_limit: u64,
+    /// Scratch directory for the generated scans (default: the system temp dir).
+    #[arg(long)]
+    pub scratch: Option<PathBuf>,
+    /// Write the results as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Debug, Serialize)]
+struct Row {
+    preset: String,
+    points: u64,
+    seconds: f64,
+    points_per_second: f64,
+    peak_rss_bytes: Option<u64>,
+    report: Report,
+}
+
+fn untrained(stage: Stage) -> Result<Network> {
+    let config = Config::paper(stage, Head::Center);
+    let (net, _vars) = fresh(&config, 1, &candle_core::Device::Cpu)?;
+    let file = ModelFile {
+        format_version: FORMAT_VERSION,
+        config,
+        training: TrainingInfo {
+            untrained: true,
+            ..TrainingInfo::default()
+        },
+    };
+    Ok(Network::new(&net, file)?)
+}
+
+fn scan(dir: &Path, n: usize) -> PathBuf {
+    let path = dir.join(format!("scan-{n}.las"));
+    if !path.exists() {
+        synthetic::write_points(&path, synthetic::noisy_scan_points(n, 2026, 0.02));
+    }
+    path
+}
+
+pub fn run(o: &ThroughputOptions) -> Result<()> {
+    let parent = o.scratch.clone().unwrap_or_else(std::env::temp_dir);
+    let dir = tempfile::Builder::new()
+        .prefix("pointclean-throughput-")
+        .tempdir_in(&parent)
+        .with_context(|| format!("{}", parent.display()))?;
+    let mut rows = Vec::new();
+    println!("| preset | points | seconds | points/s | peak RSS (MiB) | outlier / denoise patches | clean-stage split (patches / outlier net / denoise net / neighbours, worker s) |");
+    println!("|---|---:|---:|---:|---:|---:|---|");
+    for preset in &o.presets {
+        let (outliers, denoise, sizes) = match preset.as_str() {
+            "fast" => (
+                models::default_network(Stage::Outliers)?,
+                models::default_network(Stage::Denoise)?,
+                o.sizes.clone(),
+            ),
+            "paper" => (
+                untrained(Stage::Outliers)?,
+                untrained(Stage::Denoise)?,
+                vec![o.paper_points],
+            ),
+            p => anyhow::bail!("unknown preset {p} (fast, paper)"),
+        };
+        let nets = Networks {
+            outliers: Some(&outliers),
+            denoise: Some(&denoise),
+        };
+        for n in sizes {
+            eprintln!("pointclean: bench throughput: generating and cleaning {n} points ({preset})");
+            let input = scan(dir.path(), n);
+            let output = dir.path().join(format!("out-{preset}-{n}.las"));
+            let mut settings = Settings::new(0.0);
+            settings.iterations = o.iterations;
+            let options = CleanOptions {
+                settings,
+                memory_limit: o.memory_limit,
+                threads: o
+                    .threads
+                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+                ..CleanOptions::default()
+            };
+            let report = clean_file(&input, &output, &nets, &options, &|_| {})?;
+            std::fs::remove_file(&output).ok();
+            let s = &report.seconds;
+            println!(
+                "| {preset} | {} | {:.1} | {:.0} | {} | {} / {} | {:.1} / {:.1} / {:.1} / {:.1} |",
+                report.points_in,
+                s.total,
+                report.points_per_second,
+                report
+                    .peak_rss_bytes
+                    .map_or("–".into(), |b| format!("{:.0}", b as f64 / (1 << 20) as f64)),
+                report.outlier_patches,
+                report.denoise_patches,
+                s.patches,
+                s.outlier_network,
+                s.denoise_network,
+                s.neighbours
+            );
+            rows.push(Row {
+                preset: preset.clone(),
+                points: report.points_in,
+                seconds: s.total,
+                points_per_second: report.points_per_second,
+                peak_rss_bytes: report.peak_rss_bytes,
+                report,
+            });
+        }
+    }
+    println!("\nPeak RSS is the process's high-water mark so far (sizes run in increasing order).");
+    if let Some(p) = &o.json {
+        std::fs::write(p, serde_json::to_string_pretty(&rows)? + "\n").with_context(|| format!("{}", p.display()))?;
+    }
+    Ok(())
+}

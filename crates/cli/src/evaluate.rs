@@ -176,11 +176,49 @@ pub struct EvalOptions {
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// Draw the input coloured by its distance to the reference as a PNG (beside --before, same scale).
+    #[arg(long)]
+    pub picture: Option<PathBuf>,
+    /// The cloud before cleaning, drawn left of the input in --picture.
+    #[arg(long)]
+    pub before: Option<PathBuf>,
+    /// Error at which --picture turns red, in the reference's units [default: the RMSD of the first panel].
+    #[arg(long)]
+    pub picture_max: Option<f64>,
+}
+
+/// Distance of each point to its nearest reference point.
+fn point_errors(points: &[[f64; 3]], index: &pointclean_spatial::PointIndex<f64>, threads: usize) -> Vec<f64> {
+    let n = index.batch_knn(points, 1, None, threads);
+    (0..points.len())
+        .map(|i| n.of(i).first().map_or(f64::INFINITY, |m| m.dist2.sqrt()))
+        .collect()
 }
 
 pub fn eval(o: &EvalOptions) -> Result<()> {
     let reference = pointclean_io::read_all(&o.reference)?.1.xyz;
     let input = pointclean_io::read_all(&o.input)?.1.xyz;
+    if let Some(pic) = &o.picture {
+        let index = pointclean_spatial::PointIndex::new(&reference);
+        let after = point_errors(&input, &index, o.threads);
+        let before_pts = match &o.before {
+            Some(b) => Some(pointclean_io::read_all(b)?.1.xyz),
+            None => None,
+        };
+        let before = before_pts.as_ref().map(|b| point_errors(b, &index, o.threads));
+        let first = before.as_ref().unwrap_or(&after);
+        let rms = (first.iter().map(|e| e * e).sum::<f64>() / first.len().max(1) as f64).sqrt();
+        let mut panels = Vec::new();
+        if let (Some(p), Some(e)) = (&before_pts, &before) {
+            panels.push(plot::Panel { points: p, errors: e });
+        }
+        panels.push(plot::Panel {
+            points: &input,
+            errors: &after,
+        });
+        plot::error_picture(&panels, o.picture_max.unwrap_or(2.0 * rms), pic)
+            .with_context(|| format!("{}", pic.display()))?;
+    }
     let distances = metrics::cloud_distances(&input, &reference, o.reference_sample, o.threads);
     let mesh = match &o.mesh {
         Some(m) => Some(metrics::mesh_distances(&input, &Mesh::read(m)?)),

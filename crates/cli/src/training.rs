@@ -270,6 +270,18 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
     if let Some(m) = tc.bn_momentum {
         config.bn_momentum = m;
     }
+    let opts = tc.options.clone().unwrap_or_default();
+    if config.stage == Stage::Denoise
+        && config.head == Head::Dense
+        && opts.denoise_loss == pointclean_model::train::DenoiseLoss::NearestFarthest
+    {
+        // Measured (docs/MODELS.md): every point's targets are the clean points around the *centre*, so the farthest
+        // term pulls the whole patch onto it; L_a is then lower than the identity's while clean input moves by 0.7 r.
+        eprintln!(
+            "pointclean: train: warning: L_a (nearest_farthest) with the dense head learns to shrink patches onto their \
+             centre; use \"denoise_loss\": \"nearest_clean\" (L_b) for dense networks"
+        );
+    }
     let shapes = expand(&tc.shapes)?;
     let validation = expand(&tc.validation)?;
     if !tc.allow_test_shapes {

@@ -140,3 +140,93 @@ pub fn outlier_scores(report: &QualityReport, path: &Path) -> std::io::Result<()
     }
     root.present().map_err(err)
 }
+
+/// One panel of [`error_picture`]: a cloud and each point's error.
+pub struct Panel<'a> {
+    /// Points.
+    pub points: &'a [[f64; 3]],
+    /// Error of each point (its distance to the reference).
+    pub errors: &'a [f64],
+}
+
+/// Blue (0) → yellow (0.5) → red (1).
+fn heat(t: f64) -> [u8; 3] {
+    let t = t.clamp(0.0, 1.0);
+    let lerp = |a: f64, b: f64, u: f64| (a + (b - a) * u).round() as u8;
+    if t < 0.5 {
+        let u = t * 2.0;
+        [lerp(40.0, 250.0, u), lerp(70.0, 220.0, u), lerp(200.0, 40.0, u)]
+    } else {
+        let u = (t - 0.5) * 2.0;
+        [lerp(250.0, 210.0, u), lerp(220.0, 30.0, u), lerp(40.0, 30.0, u)]
+    }
+}
+
+/// A PNG of the panels side by side (the same view and scale for all), each point coloured by its error from 0
+/// (blue) to `max_error` and beyond (red); a colour bar runs along the bottom. Orthographic view from 35° azimuth,
+/// 25° elevation, nearest point wins.
+pub fn error_picture(panels: &[Panel], max_error: f64, path: &Path) -> std::io::Result<()> {
+    const SIDE: usize = 600;
+    const BAR: usize = 24;
+    let (yaw, pitch) = (35f64.to_radians(), 25f64.to_radians());
+    let view = |p: &[f64; 3]| {
+        let x = p[0] * yaw.cos() - p[1] * yaw.sin();
+        let y = p[0] * yaw.sin() + p[1] * yaw.cos();
+        // Screen x, screen y (up), depth (towards the viewer).
+        (
+            x,
+            p[2] * pitch.cos() - y * pitch.sin(),
+            y * pitch.cos() + p[2] * pitch.sin(),
+        )
+    };
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    for p in panels.iter().flat_map(|pl| pl.points) {
+        let (x, y, _) = view(p);
+        lo = [lo[0].min(x), lo[1].min(y)];
+        hi = [hi[0].max(x), hi[1].max(y)];
+    }
+    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-12);
+    let scale = (SIDE as f64 - 20.0) / span;
+    // Centre the drawing in its square.
+    let pad = [0, 1].map(|k| ((SIDE as f64 - 20.0) - (hi[k] - lo[k]) * scale) / 2.0);
+    let width = SIDE * panels.len().max(1);
+    let height = SIDE + BAR;
+    let mut rgb = vec![255u8; width * height * 3];
+    for (k, pl) in panels.iter().enumerate() {
+        let mut depth = vec![f64::NEG_INFINITY; SIDE * SIDE];
+        for (p, &e) in pl.points.iter().zip(pl.errors) {
+            let (x, y, z) = view(p);
+            let px = ((x - lo[0]) * scale + 10.0 + pad[0]) as isize;
+            let py = (SIDE as f64 - 10.0 - pad[1] - (y - lo[1]) * scale) as isize;
+            let c = heat(e / max_error.max(1e-30));
+            for dy in 0..2 {
+                for dx in 0..2 {
+                    let (u, v) = (px + dx, py + dy);
+                    if u < 0 || v < 0 || u >= SIDE as isize || v >= SIDE as isize {
+                        continue;
+                    }
+                    let d = &mut depth[v as usize * SIDE + u as usize];
+                    if z > *d {
+                        *d = z;
+                        let o = (v as usize * width + k * SIDE + u as usize) * 3;
+                        rgb[o..o + 3].copy_from_slice(&c);
+                    }
+                }
+            }
+        }
+    }
+    for v in SIDE + 6..height - 4 {
+        for u in 10..width - 10 {
+            let c = heat((u - 10) as f64 / (width - 20) as f64);
+            rgb[(v * width + u) * 3..(v * width + u) * 3 + 3].copy_from_slice(&c);
+        }
+    }
+    let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mut enc = png::Encoder::new(file, width as u32, height as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header().map_err(err)?;
+    w.write_image_data(&rgb).map_err(err)?;
+    w.finish().map_err(err)
+}

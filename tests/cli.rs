@@ -497,3 +497,35 @@ fn clean_removes_outliers_from_ply_by_default_and_writes_scores() {
         "only inliers are left"
     );
 }
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_stops_clean_and_leaves_neither_output_nor_scratch() {
+    let tmp = tempfile::tempdir().unwrap();
+    let input = tmp.path().join("in.las");
+    synthetic::write_points(&input, synthetic::noisy_scan_points(300_000, 4, 0.02));
+    let work = tmp.path().join("work");
+    std::fs::create_dir(&work).unwrap();
+    let out = work.join("out.las");
+    let child = bin()
+        .args(["clean", input.to_str().unwrap(), "-o", out.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the run has its scratch directories (it is binning or cleaning), then interrupt it.
+    let start = std::time::Instant::now();
+    while std::fs::read_dir(&work).unwrap().count() == 0 {
+        assert!(start.elapsed().as_secs() < 60, "the run never started");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let o = child.wait_with_output().unwrap();
+    assert!(!o.status.success(), "an interrupted run fails");
+    assert_one_line_error(&o, "interrupted");
+    let left: Vec<_> = std::fs::read_dir(&work).unwrap().collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}

@@ -66,25 +66,7 @@ pub fn scan_points(n: usize, seed: u64) -> Vec<las::Point> {
 
 /// Writes the scan as LAS 1.2 point format 3 (LAZ when `path` ends in `.laz`).
 pub fn write_scan(path: &Path, n: usize, seed: u64) {
-    let mut builder = las::Builder::from((1, 2));
-    builder.point_format = las::point::Format::new(3).expect("format 3");
-    builder.point_format.is_compressed = path.extension().is_some_and(|e| e == "laz");
-    let t = |offset| las::Transform { scale: 0.01, offset };
-    builder.transforms = las::Vector {
-        x: t(500_000.0),
-        y: t(4_100_000.0),
-        z: t(0.0),
-    };
-    builder.generating_software = "pointclean synthetic".into();
-    builder.system_identifier = "synthetic scan".into();
-    // No creation date, so the same call always writes the same bytes.
-    builder.date = None;
-    let header = builder.into_header().expect("valid header");
-    let mut writer = las::Writer::from_path(path, header).expect("create scan file");
-    for p in scan_points(n, seed) {
-        writer.write_point(p).expect("write point");
-    }
-    writer.close().expect("close scan file");
+    write_points(path, scan_points(n, seed));
 }
 
 /// The scan with `fraction` of its points turned into outliers, as real scans have them: low points (multipath,
@@ -103,7 +85,8 @@ pub fn noisy_scan_points(n: usize, seed: u64, fraction: f64) -> Vec<las::Point> 
     points
 }
 
-/// Writes `points` as LAS 1.2 point format 3 (LAZ when `path` ends in `.laz`), like [`write_scan`].
+/// Writes `points` as LAS 1.2 point format 3 (LAZ when `path` ends in `.laz`), always the same bytes for the same
+/// points (no creation date).
 pub fn write_points(path: &Path, points: Vec<las::Point>) {
     let mut builder = las::Builder::from((1, 2));
     builder.point_format = las::point::Format::new(3).expect("format 3");

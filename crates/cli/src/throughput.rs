@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use pointclean_model::{fresh, Config, Head, ModelFile, Stage, TrainingInfo, FORMAT_VERSION};
+use pointclean_model::{Config, Head, Stage};
 use pointclean_pipeline::{clean_file, models, CleanOptions, Network, Networks, Report, Settings};
 use serde::Serialize;
 
@@ -56,17 +56,7 @@ struct Row {
 }
 
 fn untrained(stage: Stage) -> Result<Network> {
-    let config = Config::paper(stage, Head::Center);
-    let (net, _vars) = fresh(&config, 1, &candle_core::Device::Cpu)?;
-    let file = ModelFile {
-        format_version: FORMAT_VERSION,
-        config,
-        training: TrainingInfo {
-            untrained: true,
-            ..TrainingInfo::default()
-        },
-    };
-    Ok(Network::new(&net, file)?)
+    Ok(Network::untrained(&Config::paper(stage, Head::Center), 1)?)
 }
 
 fn scan(dir: &Path, n: usize) -> PathBuf {

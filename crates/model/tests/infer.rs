@@ -20,6 +20,19 @@ fn patches(b: usize, n: usize, seed: u64) -> Vec<f32> {
     v
 }
 
+/// Largest difference between candle's folded forward and the engine on `x` (`b` patches), and candle's largest
+/// output magnitude (at least 1).
+fn difference(net: &pointclean_model::PcpNet, x: &[f32], b: usize, threads: usize) -> (f32, f32) {
+    let n = net.config().points;
+    let t = Tensor::from_vec(x.to_vec(), (b, n, 3), &Device::Cpu).unwrap();
+    let want = net.folded().unwrap().forward_t(&t, false).unwrap().prediction;
+    let want = want.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let got = Inference::new(net).unwrap().predict(x, b, threads);
+    assert_eq!(got.len(), want.len());
+    let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    (worst, want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1.0))
+}
+
 #[test]
 fn inference_matches_candle_for_every_preset_head_and_stage() {
     for preset in ["tiny", "fast"] {
@@ -33,28 +46,14 @@ fn inference_matches_candle_for_every_preset_head_and_stage() {
                 let b = 37;
                 let n = config.points;
                 let x = patches(b, n, 3);
-                let t = Tensor::from_vec(x.clone(), (b, n, 3), &Device::Cpu).unwrap();
-                let want = net
-                    .folded()
-                    .unwrap()
-                    .forward_t(&t, false)
-                    .unwrap()
-                    .prediction
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1::<f32>()
-                    .unwrap();
-                let inf = Inference::new(&net).unwrap();
                 for threads in [1, 3] {
-                    let got = inf.predict(&x, b, threads);
-                    assert_eq!(got.len(), want.len());
-                    let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
-                    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1.0);
+                    let (worst, scale) = difference(&net, &x, b, threads);
                     assert!(
                         worst <= 1e-4 * scale,
                         "{preset} {stage:?} {head:?} threads {threads}: differs by {worst} (scale {scale})"
                     );
                 }
+                let inf = Inference::new(&net).unwrap();
                 // A patch's prediction does not depend on its batch.
                 let one = inf.predict(&x[..n * 3], 1, 1);
                 let all = inf.predict(&x, b, 2);
@@ -74,19 +73,7 @@ fn the_paper_preset_matches_too() {
     let (net, _vars) = fresh(&config, 9, &Device::Cpu).unwrap();
     let b = 3;
     let x = patches(b, config.points, 5);
-    let t = Tensor::from_vec(x.clone(), (b, config.points, 3), &Device::Cpu).unwrap();
-    let want = net
-        .folded()
-        .unwrap()
-        .forward_t(&t, false)
-        .unwrap()
-        .prediction
-        .flatten_all()
-        .unwrap();
-    let want = want.to_vec1::<f32>().unwrap();
-    let got = Inference::new(&net).unwrap().predict(&x, b, 2);
-    let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
-    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1.0);
+    let (worst, scale) = difference(&net, &x, b, 2);
     assert!(worst <= 1e-4 * scale, "paper: differs by {worst}");
 }
 

@@ -1,7 +1,7 @@
 //! A trained network ready for inference: batch-norm folded, run by [`pointclean_model::Inference`] (plain
 //! matmuls, fixed-size groups, so a patch's prediction is the same bits whichever batch it travels in).
 
-use pointclean_model::{Config, Head, Inference, ModelFile, PcpNet, Stage};
+use pointclean_model::{fresh, Config, Head, Inference, ModelFile, PcpNet, Stage, TrainingInfo, FORMAT_VERSION};
 
 use crate::error::Result;
 
@@ -24,6 +24,21 @@ impl Network {
             file,
             batch: BATCH,
         })
+    }
+
+    /// A network of architecture `config` with seeded random weights, labelled untrained: for tests and speed
+    /// measurements, never for cleaning.
+    pub fn untrained(config: &Config, seed: u64) -> Result<Network> {
+        let (net, _vars) = fresh(config, seed, &candle_core::Device::Cpu)?;
+        let file = ModelFile {
+            format_version: FORMAT_VERSION,
+            config: config.clone(),
+            training: TrainingInfo {
+                untrained: true,
+                ..TrainingInfo::default()
+            },
+        };
+        Network::new(&net, file)
     }
 
     /// The architecture.

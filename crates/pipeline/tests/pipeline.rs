@@ -7,24 +7,13 @@ mod synthetic;
 
 use std::path::{Path, PathBuf};
 
-use candle_core::Device;
 use pointclean_io::{read_all, Attributes, PointChunk, SourceInfo};
-use pointclean_model::{fresh, Config, Head, ModelFile, Stage, TrainingInfo, FORMAT_VERSION};
+use pointclean_model::{Config, Head, Stage};
 use pointclean_pipeline::{clean_file, CleanOptions, Error, Event, Network, Networks, OutlierMode, Settings};
 use pointclean_spatial::RadiusPolicy;
 
 fn tiny(stage: Stage, seed: u64) -> Network {
-    let config = Config::tiny(stage, Head::Dense);
-    let (net, _vars) = fresh(&config, seed, &Device::Cpu).unwrap();
-    let file = ModelFile {
-        format_version: FORMAT_VERSION,
-        config,
-        training: TrainingInfo {
-            untrained: true,
-            ..TrainingInfo::default()
-        },
-    };
-    Network::new(&net, file).unwrap()
+    Network::untrained(&Config::tiny(stage, Head::Dense), seed).unwrap()
 }
 
 fn quiet(_: Event) {}

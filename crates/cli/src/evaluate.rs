@@ -322,6 +322,9 @@ pub struct BenchOptions {
     /// Denoising passes of our networks.
     #[arg(long, default_value_t = 3)]
     pub iterations: usize,
+    /// Our dense networks: patches per point.
+    #[arg(long, default_value_t = 4.0)]
+    pub coverage: f64,
 }
 
 /// Our networks as a quality-bench method: the paper's protocol puts every shape at unit diagonal, so the patch
@@ -380,12 +383,12 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
     } else {
         let mut settings = pointclean_pipeline::Settings::new(0.05);
         settings.iterations = o.iterations;
+        settings.coverage = o.coverage;
         settings.threads = o.threads;
         Some(Ours {
-            name: if o.model == "default" {
-                "pointcleannet".into()
-            } else {
-                format!("pointcleannet ({})", o.model)
+            name: match (o.model.as_str(), o.iterations, o.coverage) {
+                ("default", 3, c) if c == 4.0 => "pointcleannet".into(),
+                (m, it, c) => format!("pointcleannet ({m}, {it} it, coverage {c})"),
             },
             outliers: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Outliers)?,
             denoise: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Denoise)?,

@@ -321,3 +321,41 @@ fn the_input_is_never_the_output() {
     assert!(matches!(r, Err(Error::Options(_))), "{r:?}");
     assert_eq!(std::fs::read(&input).unwrap(), before);
 }
+
+#[test]
+fn scores_become_a_las_extra_bytes_attribute_and_nothing_else_changes() {
+    let dir = tempfile::tempdir().unwrap();
+    let las = dir.path().join("scan.las");
+    synthetic::write_points(&las, synthetic::noisy_scan_points(4_000, 8, 0.05));
+    let o = tiny(Stage::Outliers, 1);
+    let nets = Networks {
+        outliers: Some(&o),
+        denoise: None,
+    };
+    let mut opts = options(2, None, 1 << 30);
+    opts.outliers = Some(OutlierMode::Keep);
+    let out = dir.path().join("scored.las");
+    clean_file(&las, &out, &nets, &opts, &quiet).unwrap();
+    let (info_in, a) = read_all(&las).unwrap();
+    let (info_out, b) = read_all(&out).unwrap();
+    assert_eq!(info_out.schema.dims.len(), info_in.schema.dims.len() + 1);
+    assert_eq!(info_out.schema.dims.last().unwrap().name, "outlier_score");
+    let header = info_out.las_header.as_ref().unwrap();
+    assert_eq!(header.point_format().extra_bytes, 4, "one f32 of extra bytes");
+    assert_eq!(a.xyz, b.xyz, "keep mode without denoising moves nothing");
+    for d in &info_in.schema.dims {
+        assert_eq!(
+            column(&info_in, &a, &d.name),
+            column(&info_out, &b, &d.name),
+            "{}",
+            d.name
+        );
+    }
+    let scores = column(&info_out, &b, "outlier_score");
+    assert!(scores.iter().all(|s| (0.0..=1.0).contains(s)));
+    // The LAZ twin carries the same attribute.
+    let laz = dir.path().join("scored.laz");
+    clean_file(&las, &laz, &nets, &opts, &quiet).unwrap();
+    let (info_z, z) = read_all(&laz).unwrap();
+    assert_eq!(column(&info_z, &z, "outlier_score"), scores);
+}

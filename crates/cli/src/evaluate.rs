@@ -386,9 +386,13 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         settings.coverage = o.coverage;
         settings.threads = o.threads;
         Some(Ours {
-            name: match (o.model.as_str(), o.iterations, o.coverage) {
-                ("default", 3, c) if c == 4.0 => "pointcleannet".into(),
-                (m, it, c) => format!("pointcleannet ({m}, {it} it, coverage {c})"),
+            name: if o.model == "default" && o.iterations == 3 && o.coverage == 4.0 {
+                "pointcleannet".into()
+            } else {
+                format!(
+                    "pointcleannet ({}, {} it, coverage {})",
+                    o.model, o.iterations, o.coverage
+                )
             },
             outliers: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Outliers)?,
             denoise: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Denoise)?,

@@ -152,7 +152,7 @@ struct SplitBlock {
 }
 
 /// A network ready for fast CPU inference.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Inference {
     config: Config,
     qstn: Option<Stn>,
@@ -163,10 +163,28 @@ pub struct Inference {
     split: Option<SplitBlock>,
     out: Dense,
     group: usize,
+    pool: std::sync::Mutex<Vec<Scratch>>,
 }
 
-/// Per-thread buffers.
-#[derive(Default)]
+impl Clone for Inference {
+    fn clone(&self) -> Inference {
+        Inference {
+            config: self.config.clone(),
+            qstn: self.qstn.clone(),
+            local: self.local.clone(),
+            fstn: self.fstn.clone(),
+            global: self.global.clone(),
+            head: self.head.clone(),
+            split: self.split.clone(),
+            out: self.out.clone(),
+            group: self.group,
+            pool: std::sync::Mutex::new(Vec::new()),
+        }
+    }
+}
+
+/// Per-thread buffers, kept between calls (re-growing them every batch page-faulted ~8% of the time away).
+#[derive(Debug, Default)]
 struct Scratch {
     a: Vec<f32>,
     b: Vec<f32>,
@@ -206,6 +224,11 @@ fn run_blocks(blocks: &[Block], x: &[f32], rows: usize, s_a: &mut Vec<f32>, s_b:
     // Result ends in s_a.
     s_a.clear();
     s_a.extend_from_slice(&x[..rows * blocks.first().map_or(x.len() / rows.max(1), |b| b.l1.cin)]);
+    run_blocks_in_place(blocks, rows, s_a, s_b, tmp);
+}
+
+/// `s_a = blocks(s_a)`.
+fn run_blocks_in_place(blocks: &[Block], rows: usize, s_a: &mut Vec<f32>, s_b: &mut Vec<f32>, tmp: &mut Vec<f32>) {
     for b in blocks {
         b.forward(s_a, rows, s_b, tmp);
         std::mem::swap(s_a, s_b);
@@ -274,6 +297,7 @@ impl Inference {
             out: Dense::of(&w.out)?,
             group,
             config,
+            pool: std::sync::Mutex::new(Vec::new()),
         })
     }
 
@@ -301,7 +325,7 @@ impl Inference {
         let threads = threads.clamp(1, groups.max(1));
         let g = self.group;
         let work = |first: usize, out: &mut [f32]| {
-            let mut s = Scratch::default();
+            let mut s = self.pool.lock().map(|mut p| p.pop()).ok().flatten().unwrap_or_default();
             let mut input = vec![0f32; g * n * 3];
             let mut result = vec![0f32; g * per];
             for (k, dst) in out.chunks_mut(g * per).enumerate() {
@@ -311,6 +335,9 @@ impl Inference {
                 input[..have * n * 3].copy_from_slice(&patches[gi * g * n * 3..(gi * g + have) * n * 3]);
                 self.group_forward(&input, &mut s, &mut result);
                 dst.copy_from_slice(&result[..have * per]);
+            }
+            if let Ok(mut p) = self.pool.lock() {
+                p.push(s);
             }
         };
         if threads == 1 {
@@ -476,8 +503,8 @@ impl Inference {
                 relu_bias(&mut b[..rows * c], &sb.bias);
                 s.per_patch = pp;
                 s.per_patch_sc = ps;
-                let first = b.clone();
-                run_blocks(&self.head, &first, rows, &mut a, &mut b, &mut tmp);
+                std::mem::swap(&mut a, &mut b);
+                run_blocks_in_place(&self.head, rows, &mut a, &mut b, &mut tmp);
             }
             (_, Head::Dense) => {
                 let mut cat = Vec::with_capacity(rows * (cl + cg));

@@ -264,9 +264,10 @@ fn stream(
 
 /// Which points of a chunk are skipped (already noise), when asked.
 fn skipped(info: &SourceInfo, chunk: &PointChunk, skip: bool) -> Vec<bool> {
-    match (skip, edit::classification(info, chunk)) {
-        (true, Some(c)) => c.iter().map(|c| NOISE_CLASSES.contains(c)).collect(),
-        _ => vec![false; chunk.len()],
+    // Decoding the classes costs a pass over the records: only when asked.
+    match skip.then(|| edit::classification(info, chunk)).flatten() {
+        Some(c) => c.iter().map(|c| NOISE_CLASSES.contains(c)).collect(),
+        None => vec![false; chunk.len()],
     }
 }
 

@@ -30,38 +30,41 @@ impl Rng {
 
 /// The scan's points, in acquisition order.
 pub fn scan_points(n: usize, seed: u64) -> Vec<las::Point> {
+    scan_iter(n, seed).collect()
+}
+
+/// [`scan_points`] one at a time, for scans larger than memory.
+pub fn scan_iter(n: usize, seed: u64) -> impl Iterator<Item = las::Point> {
     let mut rng = Rng::new(seed);
     let side = (n as f64).sqrt() * 0.5; // two points per square metre
     let (ox, oy) = (500_000.0, 4_100_000.0);
-    (0..n)
-        .map(|i| {
-            let x = rng.uniform() * side;
-            let y = rng.uniform() * side;
-            let ground = 100.0 + 2.0 * (x * 0.05).sin() + 1.5 * (y * 0.07).cos();
-            let in_building = (x - side * 0.5).abs() < side * 0.1 && (y - side * 0.5).abs() < side * 0.15;
-            let z = if in_building { ground + 8.0 } else { ground } + (rng.uniform() - 0.5) * 0.05;
-            let class = if in_building { 6 } else { 2 };
-            let shade = ((z - 95.0) * 4000.0).clamp(0.0, 65535.0) as u16;
-            las::Point {
-                x: ((ox + x) * 100.0).round() / 100.0,
-                y: ((oy + y) * 100.0).round() / 100.0,
-                z: (z * 100.0).round() / 100.0,
-                intensity: (rng.next_u64() % 4096) as u16,
-                return_number: 1,
-                number_of_returns: 1,
-                classification: las::point::Classification::new(class).expect("valid class"),
-                scan_angle: ((rng.next_u64() % 41) as f32) - 20.0,
-                point_source_id: 7,
-                gps_time: Some(300_000.0 + i as f64 * 1e-5),
-                color: Some(las::Color {
-                    red: shade,
-                    green: shade / 2,
-                    blue: 65535 - shade,
-                }),
-                ..Default::default()
-            }
-        })
-        .collect()
+    (0..n).map(move |i| {
+        let x = rng.uniform() * side;
+        let y = rng.uniform() * side;
+        let ground = 100.0 + 2.0 * (x * 0.05).sin() + 1.5 * (y * 0.07).cos();
+        let in_building = (x - side * 0.5).abs() < side * 0.1 && (y - side * 0.5).abs() < side * 0.15;
+        let z = if in_building { ground + 8.0 } else { ground } + (rng.uniform() - 0.5) * 0.05;
+        let class = if in_building { 6 } else { 2 };
+        let shade = ((z - 95.0) * 4000.0).clamp(0.0, 65535.0) as u16;
+        las::Point {
+            x: ((ox + x) * 100.0).round() / 100.0,
+            y: ((oy + y) * 100.0).round() / 100.0,
+            z: (z * 100.0).round() / 100.0,
+            intensity: (rng.next_u64() % 4096) as u16,
+            return_number: 1,
+            number_of_returns: 1,
+            classification: las::point::Classification::new(class).expect("valid class"),
+            scan_angle: ((rng.next_u64() % 41) as f32) - 20.0,
+            point_source_id: 7,
+            gps_time: Some(300_000.0 + i as f64 * 1e-5),
+            color: Some(las::Color {
+                red: shade,
+                green: shade / 2,
+                blue: 65535 - shade,
+            }),
+            ..Default::default()
+        }
+    })
 }
 
 /// Writes the scan as LAS 1.2 point format 3 (LAZ when `path` ends in `.laz`).
@@ -72,22 +75,26 @@ pub fn write_scan(path: &Path, n: usize, seed: u64) {
 /// The scan with `fraction` of its points turned into outliers, as real scans have them: low points (multipath,
 /// below the ground) and high points (birds, haze), 3–30 m off the surface, classification 1 (unclassified).
 pub fn noisy_scan_points(n: usize, seed: u64, fraction: f64) -> Vec<las::Point> {
+    noisy_scan_iter(n, seed, fraction).collect()
+}
+
+/// [`noisy_scan_points`] one at a time.
+pub fn noisy_scan_iter(n: usize, seed: u64, fraction: f64) -> impl Iterator<Item = las::Point> {
     let mut rng = Rng::new(seed ^ 0x0071_1E25);
-    let mut points = scan_points(n, seed);
-    for p in &mut points {
+    scan_iter(n, seed).map(move |mut p| {
         if rng.uniform() < fraction {
             let off = 3.0 + 27.0 * rng.uniform();
             p.z += if rng.uniform() < 0.5 { -off } else { off };
             p.z = (p.z * 100.0).round() / 100.0;
             p.classification = las::point::Classification::new(1).expect("valid class");
         }
-    }
-    points
+        p
+    })
 }
 
 /// Writes `points` as LAS 1.2 point format 3 (LAZ when `path` ends in `.laz`), always the same bytes for the same
 /// points (no creation date).
-pub fn write_points(path: &Path, points: Vec<las::Point>) {
+pub fn write_points(path: &Path, points: impl IntoIterator<Item = las::Point>) {
     let mut builder = las::Builder::from((1, 2));
     builder.point_format = las::point::Format::new(3).expect("format 3");
     builder.point_format.is_compressed = path.extension().is_some_and(|e| e == "laz");

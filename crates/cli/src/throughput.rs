@@ -62,7 +62,8 @@ fn untrained(stage: Stage) -> Result<Network> {
 fn scan(dir: &Path, n: usize) -> PathBuf {
     let path = dir.join(format!("scan-{n}.las"));
     if !path.exists() {
-        synthetic::write_points(&path, synthetic::noisy_scan_points(n, 2026, 0.02));
+        // Streamed: a 20M-point scan never sits in memory before it is cleaned.
+        synthetic::write_points(&path, synthetic::noisy_scan_iter(n, 2026, 0.02));
     }
     path
 }

@@ -9,7 +9,6 @@ use crate::error::Result;
 pub struct Network {
     net: Inference,
     file: ModelFile,
-    batch: usize,
 }
 
 /// Patches cut and predicted per call (activations live per group inside [`Inference`], so this only sizes the
@@ -22,7 +21,6 @@ impl Network {
         Ok(Network {
             net: Inference::new(net)?,
             file,
-            batch: BATCH,
         })
     }
 
@@ -53,7 +51,7 @@ impl Network {
 
     /// Patches per forward call.
     pub fn batch(&self) -> usize {
-        self.batch
+        BATCH
     }
 
     /// Which network.

@@ -411,7 +411,7 @@ fn predict(
             let t = Instant::now();
             let y = net.predict(&batch.xyz, chunk.len(), s.threads);
             let secs = t.elapsed().as_secs_f64();
-            if outs == 1 {
+            if net.stage() == pointclean_model::Stage::Outliers {
                 stats.outlier_seconds += secs;
                 stats.outlier_patches += chunk.len();
             } else {

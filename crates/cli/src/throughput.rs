@@ -37,9 +37,16 @@ pub struct ThroughputOptions {
     /// Memory budget, bytes.
     #[arg(long, default_value_t = 2 << 30)]
     pub memory_limit: u64,
-    /// Scratch directory for the generated scans (default: the system temp dir).
+    /// Scratch directory for the generated scans (default: the system temp dir); they are deleted at the end.
     #[arg(long)]
     pub scratch: Option<PathBuf>,
+    /// Keep the generated scans in this directory (`scan-N.las`), reusing any already there, e.g. to time
+    /// `pointclean clean` on them alone under `/usr/bin/time -v`.
+    #[arg(long, conflicts_with = "scratch")]
+    pub scans: Option<PathBuf>,
+    /// Only write the scans into `--scans`; clean nothing.
+    #[arg(long, requires = "scans")]
+    pub generate_only: bool,
     /// Write the results as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -63,7 +70,9 @@ fn scan(dir: &Path, n: usize) -> PathBuf {
     let path = dir.join(format!("scan-{n}.las"));
     if !path.exists() {
         // Streamed: a 20M-point scan never sits in memory before it is cleaned.
-        synthetic::write_points(&path, synthetic::noisy_scan_iter(n, 2026, 0.02));
+        let part = dir.join(format!("scan-{n}.partial.las"));
+        synthetic::write_points(&part, synthetic::noisy_scan_iter(n, 2026, 0.02));
+        std::fs::rename(&part, &path).expect("rename the generated scan");
     }
     path
 }
@@ -74,6 +83,19 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
         .prefix("pointclean-throughput-")
         .tempdir_in(&parent)
         .with_context(|| format!("{}", parent.display()))?;
+    let scans = match &o.scans {
+        Some(d) => {
+            std::fs::create_dir_all(d).with_context(|| format!("{}", d.display()))?;
+            d.clone()
+        }
+        None => dir.path().to_path_buf(),
+    };
+    if o.generate_only {
+        for &n in &o.sizes {
+            eprintln!("pointclean: bench throughput: writing {}", scan(&scans, n).display());
+        }
+        return Ok(());
+    }
     let mut rows = Vec::new();
     println!("| preset | points | seconds | points/s | peak RSS (MiB) | outlier / denoise patches | clean-stage split (patches / outlier net / denoise net / neighbours, worker s) |");
     println!("|---|---:|---:|---:|---:|---:|---|");
@@ -97,7 +119,7 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
         };
         for n in sizes {
             eprintln!("pointclean: bench throughput: generating and cleaning {n} points ({preset})");
-            let input = scan(dir.path(), n);
+            let input = scan(&scans, n);
             let output = dir.path().join(format!("out-{preset}-{n}.las"));
             let mut settings = Settings::new(0.0);
             settings.iterations = o.iterations;

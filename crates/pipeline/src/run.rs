@@ -4,7 +4,9 @@
 //!    noise are set aside when asked.
 //! 2. **bin** (reader thread → main): every point into its tile's spill file ([`SpillWriter`]).
 //! 3. **clean** (`workers` threads): each takes the next tile, loads core + halo, runs [`clean_tile`], writes the
-//!    core results to the results spill and reports to the main thread over a bounded channel.
+//!    core results to the results spill and reports to the main thread over a bounded channel. Planned tiles use
+//!    the whole memory budget and one worker with every thread inside the tile (less halo); an explicit tile size
+//!    runs one tile per thread.
 //! 4. **merge** (reader thread → main): the input is read again and every point written in its input order, with
 //!    its result from the k-way merge of the results spill.
 //!
@@ -59,7 +61,8 @@ pub struct CleanOptions {
     pub settings: Settings,
     /// Patch radius policy.
     pub radius: RadiusPolicy,
-    /// Tile side in file units; `None`: planned from `memory_limit`.
+    /// Tile side in file units, one tile per thread at a time; `None`: the largest tiles `memory_limit` allows,
+    /// one at a time with every thread inside it.
     pub tile_size: Option<f64>,
     /// Memory budget in bytes for the tiles being worked on.
     pub memory_limit: u64,
@@ -441,6 +444,11 @@ pub fn clean_file(
         report.halo = halo;
         let threads = options.threads.max(1);
         let budget_bytes = options.memory_limit.saturating_sub(options.memory_limit / 4);
+        // Planned tiles take the whole budget and are cleaned one at a time, all threads inside the tile: the
+        // halo (11 r for dense heads) costs far more on the smaller tiles that parallel workers would need (2M-point
+        // scan: 9 half-budget tiles load 1.84× the points, 20.3k vs 16.9k points/s). A given `tile_size` runs
+        // `threads` tiles at once, one thread each.
+        let planned = options.tile_size.is_none();
         let tiling = match options.tile_size {
             Some(size) => Tiling::new(extent, size, GridMode::Xy, halo)?,
             None => Tiling::plan(
@@ -449,7 +457,7 @@ pub fn clean_file(
                 TileBudget {
                     memory_bytes: budget_bytes,
                     bytes_per_point: BYTES_PER_POINT,
-                    workers: threads,
+                    workers: 1,
                 },
                 GridMode::Xy,
                 halo,
@@ -504,7 +512,11 @@ pub fn clean_file(
         let counts = spill.core_counts().to_vec();
         tiles_with_points = (0..counts.len()).filter(|&i| counts[i] > 0).collect::<Vec<_>>();
         report.tiles = tiles_with_points.len();
-        let workers = threads.min(tiles_with_points.len()).max(1);
+        let workers = if planned {
+            1
+        } else {
+            threads.min(tiles_with_points.len()).max(1)
+        };
         report.workers = workers;
         settings.threads = (threads / workers).max(1);
         progress(Event::Stage {

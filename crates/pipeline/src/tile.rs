@@ -213,7 +213,7 @@ pub fn clean_tile(
             }
         }
     }
-    let mut pos = tile.xyz.to_vec();
+    let mut pos = tile.xyz[..tile.core].to_vec();
     if let (Some(net), true) = (networks.denoise, reach.passes > 0) {
         let members: Vec<usize> = (0..n).filter(|&i| !outlier[i] && tile.dist[i] <= m1 + eps).collect();
         let sub_xyz: Vec<[f64; 3]> = members.iter().map(|&i| tile.xyz[i]).collect();
@@ -242,7 +242,7 @@ pub fn clean_tile(
                 &mut stats,
             )?;
             let t = Instant::now();
-            let mut next = cur.clone();
+            // In place: a point's new position reads only the displacements, never another point's position.
             for i in 0..cur.len() {
                 if sub_dist[i] > m_out + eps {
                     continue;
@@ -257,17 +257,17 @@ pub fn clean_tile(
                 let inv = 1.0 / list.len().max(1) as f64;
                 for k in 0..3 {
                     let di = d[i * 3 + k] as f64 - mean[k] * inv;
-                    next[i][k] = cur[i][k] + di * r;
+                    cur[i][k] += di * r;
                 }
             }
-            cur = next;
             stats.neighbour_seconds += t.elapsed().as_secs_f64();
         }
         for (j, &i) in members.iter().enumerate() {
-            pos[i] = cur[j];
+            if i < tile.core {
+                pos[i] = cur[j];
+            }
         }
     }
-    pos.truncate(tile.core);
     score.truncate(tile.core);
     outlier.truncate(tile.core);
     Ok((
@@ -280,15 +280,24 @@ pub fn clean_tile(
     ))
 }
 
-/// Inflation neighbourhoods (cloud positions) of the points within `margin` of the core.
+/// Inflation neighbourhoods (cloud positions) of the points within `margin` of the core, kept in the blocks the
+/// threads built them in (no copy into one list: at k = 100 they are the largest thing a tile holds).
 struct Lists {
+    block: usize,
+    parts: Vec<Part>,
+}
+
+struct Part {
+    /// `len + 1` offsets into `items`.
     offsets: Vec<usize>,
     items: Vec<u32>,
 }
 
 impl Lists {
     fn of(&self, i: usize) -> &[u32] {
-        &self.items[self.offsets[i]..self.offsets[i + 1]]
+        let part = &self.parts[i / self.block];
+        let j = i % self.block;
+        &part.items[part.offsets[j]..part.offsets[j + 1]]
     }
 }
 
@@ -296,41 +305,32 @@ fn inflation_neighbours(cloud: &Cloud, dist: &[f64], margin: f64, s: &Settings) 
     let n = cloud.len();
     let threads = s.threads.clamp(1, n.max(1));
     let block = n.div_ceil(threads).max(1);
-    let parts: Vec<(Vec<usize>, Vec<u32>)> = std::thread::scope(|scope| {
+    let parts: Vec<Part> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..n)
             .step_by(block)
             .map(|start| {
                 scope.spawn(move || {
                     let end = (start + block).min(n);
-                    let mut counts = Vec::with_capacity(end - start);
-                    let mut items = Vec::new();
+                    let mut offsets = Vec::with_capacity(end - start + 1);
+                    offsets.push(0);
+                    let needed = (start..end).filter(|&i| dist[i] <= margin).count();
+                    let mut items = Vec::with_capacity(needed * s.inflation_k);
                     let mut scratch = Vec::new();
                     let mut near: Vec<Near> = Vec::new();
                     for i in start..end {
                         if dist[i] <= margin {
                             cloud.knn(&cloud.xyz()[i], s.inflation_k, Some(s.radius), &mut scratch, &mut near);
                             items.extend(near.iter().map(|m| m.index));
-                            counts.push(near.len());
-                        } else {
-                            counts.push(0);
                         }
+                        offsets.push(items.len());
                     }
-                    (counts, items)
+                    Part { offsets, items }
                 })
             })
             .collect();
         handles.into_iter().map(|h| h.join().expect("no panic")).collect()
     });
-    let mut offsets = Vec::with_capacity(n + 1);
-    offsets.push(0);
-    let mut items = Vec::new();
-    for (counts, part) in parts {
-        for c in counts {
-            offsets.push(offsets.last().expect("non-empty") + c);
-        }
-        items.extend(part);
-    }
-    Lists { offsets, items }
+    Lists { block, parts }
 }
 
 /// Is the point with original index `original` a patch centre of `pass` (probability `fraction`)?

@@ -7,6 +7,9 @@
 
 use crate::neighbours::{Neighbour, PointIndex};
 
+/// Candidates beyond k that [`Cloud::knn`] asks the tree for, so that the exact order rarely needs a second search.
+const KNN_EXTRA: usize = 4;
+
 /// Points with their original indices and a local search index.
 pub struct Cloud {
     xyz: Vec<[f64; 3]>,
@@ -139,16 +142,23 @@ impl Cloud {
             return;
         }
         let lq = self.local(q);
-        self.index.knn(&lq, k, None, scratch);
         // The local order can differ from the exact one only among points whose distances are within 2·slack of the
-        // k-th: take every point up to that distance and decide exactly.
-        let dk = scratch.last().map_or(0.0, |n| (n.dist2 as f64).sqrt());
+        // k-th: every point up to that distance is needed to decide exactly. A few more than k candidates almost
+        // always hold them all (the farthest candidate lies beyond that distance); otherwise search the ball.
+        let m = (k + KNN_EXTRA).min(self.len());
+        self.index.nearest_unordered(&lq, m, scratch);
+        let (_, kth, _) = scratch.select_nth_unstable_by(k - 1, |a, b| a.dist2.total_cmp(&b.dist2));
+        let dk = (kth.dist2 as f64).sqrt();
         let reach = match cap {
             Some(c) => (dk + 2.0 * self.slack).min(c + self.slack),
             None => dk + 2.0 * self.slack,
         };
-        self.index
-            .within_unordered(&lq, (reach as f32) * (1.0 + 4.0 * f32::EPSILON), scratch);
+        let farthest = scratch.iter().fold(0f32, |m, n| m.max(n.dist2)) as f64;
+        let complete = m == self.len() || farthest.sqrt() > reach * (1.0 + 1e-5) + f64::MIN_POSITIVE;
+        if !complete {
+            self.index
+                .within_unordered(&lq, (reach as f32) * (1.0 + 4.0 * f32::EPSILON), scratch);
+        }
         out.extend(scratch.iter().map(|n| Near {
             index: n.index,
             dist: self.dist(q, n.index as usize),

@@ -186,6 +186,18 @@ impl<A: Coord> PointIndex<A> {
         out.extend(raw.into_iter().map(|(d, i)| Neighbour { index: i, dist2: d }));
     }
 
+    /// The `m` points nearest to `q` as the tree ranks them, with this crate's own squared distances, in no
+    /// particular order: every point left out is at least as far, by the tree's rounding, as the farthest given.
+    pub(crate) fn nearest_unordered(&self, q: &[A; 3], m: usize, out: &mut Vec<Neighbour<A>>) {
+        out.clear();
+        let mut raw = Vec::with_capacity(m);
+        A::knn(&self.tree, q, m.min(self.points.len()), &mut raw);
+        out.extend(raw.into_iter().map(|(_, i)| Neighbour {
+            index: i,
+            dist2: A::dist2(&self.points[i as usize], q),
+        }));
+    }
+
     /// Every point within `radius` of `q` (inclusive), sorted by (distance, index). Replaces the content of `out`.
     pub fn within(&self, q: &[A; 3], radius: A, out: &mut Vec<Neighbour<A>>) {
         self.within_unordered(q, radius, out);

@@ -514,3 +514,32 @@ fn planned_tiles_fit_the_memory_budget() {
     .unwrap();
     assert_eq!(one.len(), 1);
 }
+
+#[test]
+fn cloud_knn_is_exact_on_a_quantised_grid_full_of_ties() {
+    // A LAS-like 1 cm lattice: many neighbours share the k-th distance, so the exact order must fall back to the
+    // ball search; duplicates too.
+    let mut xyz = Vec::new();
+    for i in 0..30 {
+        for j in 0..30 {
+            for l in 0..3 {
+                xyz.push([612_000.0 + i as f64 * 0.01, 4_200_000.0 + j as f64 * 0.01, 35.0 + l as f64 * 0.01]);
+            }
+        }
+    }
+    xyz.extend_from_within(0..200);
+    let orig: Vec<u64> = (0..xyz.len() as u64).rev().collect();
+    let c = Cloud::new(xyz.clone(), orig.clone());
+    let (mut s, mut out) = (Vec::new(), Vec::new());
+    for q in xyz.iter().step_by(37) {
+        for k in [1, 5, 26, 100] {
+            c.knn(q, k, None, &mut s, &mut out);
+            let mut want = exact_ball(&xyz, &orig, q, f64::INFINITY);
+            want.truncate(k);
+            assert_eq!(named(&c, &out), want, "k={k} at {q:?}");
+            c.knn(q, k, Some(0.015), &mut s, &mut out);
+            want.retain(|w| w.0 <= 0.015);
+            assert_eq!(named(&c, &out), want, "k={k} capped at {q:?}");
+        }
+    }
+}

@@ -19,6 +19,7 @@
 mod error;
 pub mod infer;
 pub mod loss;
+pub mod ops;
 mod pcpnet;
 pub mod train;
 mod weights;

@@ -14,9 +14,11 @@
 //!   feature concatenated with the pooled feature, so far fewer patches than points are needed;
 //! - weights are initialised from a seed (candle's CPU generator cannot be seeded), so training is reproducible.
 
-use candle_core::{DType, Device, Module, ModuleT, Result, Tensor};
+use candle_core::{DType, Device, Module, ModuleT, Result, Tensor, Var};
 use candle_nn::{BatchNorm, BatchNormConfig, Linear, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
+
+use crate::ops;
 
 /// Which network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -138,8 +140,18 @@ impl Config {
     }
 }
 
-fn bn(c: usize, momentum: f64, vb: VarBuilder) -> Result<BatchNorm> {
-    candle_nn::batch_norm(
+/// A BatchNorm with handles on its running statistics, so that the fused training path ([`crate::ops`]) can
+/// update them as candle's own training forward does.
+#[derive(Debug, Clone)]
+struct Norm {
+    bn: BatchNorm,
+    /// The running mean and variance as variables (`None` when loaded read-only: no fused training).
+    running: Option<(Var, Var)>,
+    momentum: f64,
+}
+
+fn bn(c: usize, momentum: f64, vb: VarBuilder) -> Result<Norm> {
+    let bn = candle_nn::batch_norm(
         c,
         BatchNormConfig {
             eps: 1e-5,
@@ -148,7 +160,103 @@ fn bn(c: usize, momentum: f64, vb: VarBuilder) -> Result<BatchNorm> {
             momentum,
         },
         vb,
-    )
+    )?;
+    let (m, v) = (bn.running_mean(), bn.running_var());
+    // `Var::from_tensor` of a variable shares its storage (so updates reach the VarMap); of a constant it would copy.
+    let running = (m.is_variable() && v.is_variable())
+        .then(|| Ok::<_, candle_core::Error>((Var::from_tensor(m)?, Var::from_tensor(v)?)))
+        .transpose()?;
+    Ok(Norm { bn, running, momentum })
+}
+
+impl Norm {
+    /// Training-mode BatchNorm of `z + bias` (`z`: `[R, C]`, the linear layer's output without its bias) through
+    /// [`ops::BatchNorm`], optionally with ReLU. The bias cancels in the normalisation, so only the running mean
+    /// sees it (its gradient is exactly zero, as it is in candle's composition up to rounding).
+    fn train_fused(&self, z: &Tensor, bias: Option<&Tensor>, relu: bool) -> Result<Tensor> {
+        let (mean, var) = ops::batch_stats(z)?;
+        let (rows, c) = z.dims2()?;
+        if let Some((rm, rv)) = &self.running {
+            let b: Vec<f32> = match bias {
+                Some(b) => b.to_vec1()?,
+                None => vec![0.0; c],
+            };
+            let m = self.momentum;
+            let unbias = rows as f64 / (rows as f64 - 1.0);
+            let old_m: Vec<f32> = rm.as_tensor().to_vec1()?;
+            let old_v: Vec<f32> = rv.as_tensor().to_vec1()?;
+            let new_m: Vec<f32> = (0..c)
+                .map(|k| (old_m[k] as f64 * (1.0 - m) + (mean[k] + b[k] as f64) * m) as f32)
+                .collect();
+            let new_v: Vec<f32> = (0..c)
+                .map(|k| (old_v[k] as f64 * (1.0 - m) + var[k] * unbias * m) as f32)
+                .collect();
+            rm.set(&Tensor::from_vec(new_m, c, z.device())?)?;
+            rv.set(&Tensor::from_vec(new_v, c, z.device())?)?;
+        }
+        let eps = self.bn.eps();
+        let op = ops::BatchNorm {
+            mean: mean.iter().map(|&v| v as f32).collect(),
+            inv_std: var.iter().map(|&v| (1.0 / (v + eps).sqrt()) as f32).collect(),
+            relu,
+        };
+        let (gamma, beta) = match self.bn.weight_and_bias() {
+            Some((g, b)) => (g.clone(), b.clone()),
+            None => (
+                Tensor::ones(c, DType::F32, z.device())?,
+                Tensor::zeros(c, DType::F32, z.device())?,
+            ),
+        };
+        z.contiguous()?.apply_op3(&gamma, &beta, op)
+    }
+}
+
+/// How a forward pass runs: training (batch statistics) or not, and whether training uses [`crate::ops`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Mode {
+    train: bool,
+    fused: bool,
+}
+
+/// A ResBlock's input: rows, or the dense head's `[local | pooled spread over the patch]` left unassembled.
+enum Input<'a> {
+    Rows(&'a Tensor),
+    Split {
+        local: &'a Tensor,
+        pooled: &'a Tensor,
+        points: usize,
+    },
+}
+
+impl Input<'_> {
+    fn assembled(&self) -> Result<Tensor> {
+        match self {
+            Input::Rows(x) => Ok((*x).clone()),
+            Input::Split { local, pooled, points } => {
+                let (b, c) = pooled.dims2()?;
+                let spread = pooled
+                    .unsqueeze(1)?
+                    .broadcast_as((b, *points, c))?
+                    .reshape((b * points, c))?;
+                Tensor::cat(&[*local, &spread], 1)
+            }
+        }
+    }
+
+    /// `x·Wᵀ` without the bias; the split form multiplies the pooled half once per patch.
+    fn times(&self, l: &Linear) -> Result<Tensor> {
+        let w = l.weight();
+        match self {
+            Input::Rows(x) => x.matmul(&w.t()?),
+            Input::Split { local, pooled, points } => {
+                let cl = local.dim(1)?;
+                let wl = w.narrow(1, 0, cl)?.contiguous()?;
+                let wp = w.narrow(1, cl, w.dim(1)? - cl)?.contiguous()?;
+                let p = pooled.matmul(&wp.t()?)?.apply_op1(ops::Spread { points: *points })?;
+                local.matmul(&wl.t()?)? + p
+            }
+        }
+    }
 }
 
 /// l1 → BN → ReLU → l2 → BN, plus a shortcut (identity, or linear + BN when widths differ), then ReLU; over rows.
@@ -156,22 +264,23 @@ fn bn(c: usize, momentum: f64, vb: VarBuilder) -> Result<BatchNorm> {
 #[derive(Debug, Clone)]
 struct ResBlock {
     l1: Linear,
-    bn1: Option<BatchNorm>,
+    bn1: Option<Norm>,
     l2: Linear,
-    bn2: Option<BatchNorm>,
-    shortcut: Option<(Linear, Option<BatchNorm>)>,
+    bn2: Option<Norm>,
+    shortcut: Option<(Linear, Option<Norm>)>,
 }
 
-fn norm(bn: &Option<BatchNorm>, x: Tensor, train: bool) -> Result<Tensor> {
+fn norm(bn: &Option<Norm>, x: Tensor, train: bool) -> Result<Tensor> {
     match bn {
-        Some(b) => b.forward_t(&x, train),
+        Some(b) => b.bn.forward_t(&x, train),
         None => Ok(x),
     }
 }
 
 /// `bn(linear(x))` as one linear layer, with the BatchNorm's running statistics (inference only).
-fn fold(l: &Linear, bn: &Option<BatchNorm>) -> Result<Linear> {
+fn fold(l: &Linear, bn: &Option<Norm>) -> Result<Linear> {
     let Some(bn) = bn else { return Ok(l.clone()) };
+    let bn = &bn.bn;
     let (gamma, beta) = match bn.weight_and_bias() {
         Some((g, b)) => (g.clone(), b.clone()),
         None => (bn.running_mean().ones_like()?, bn.running_mean().zeros_like()?),
@@ -184,6 +293,24 @@ fn fold(l: &Linear, bn: &Option<BatchNorm>) -> Result<Linear> {
     };
     let b = ((b - bn.running_mean())? * &scale)?.add(&beta)?;
     Ok(Linear::new(w, Some(b)))
+}
+
+/// `linear → BN (→ ReLU)` on the fused path, or on candle's ops where the layer has no BatchNorm.
+fn linear_norm(l: &Linear, bn: &Option<Norm>, x: &Input, relu: bool) -> Result<Tensor> {
+    match bn {
+        Some(n) => n.train_fused(&x.times(l)?, l.bias(), relu),
+        None => {
+            let y = match l.bias() {
+                Some(b) => x.times(l)?.broadcast_add(b)?,
+                None => x.times(l)?,
+            };
+            if relu {
+                y.relu()
+            } else {
+                Ok(y)
+            }
+        }
+    }
 }
 
 impl ResBlock {
@@ -205,14 +332,29 @@ impl ResBlock {
         })
     }
 
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let h = norm(&self.bn1, self.l1.forward(x)?, train)?.relu()?;
-        let h = norm(&self.bn2, self.l2.forward(&h)?, train)?;
+    fn forward_t(&self, x: &Input, mode: Mode) -> Result<Tensor> {
+        if mode.train && mode.fused {
+            return self.forward_fused(x);
+        }
+        let x = x.assembled()?;
+        let h = norm(&self.bn1, self.l1.forward(&x)?, mode.train)?.relu()?;
+        let h = norm(&self.bn2, self.l2.forward(&h)?, mode.train)?;
         let s = match &self.shortcut {
-            Some((l, b)) => norm(b, l.forward(x)?, train)?,
+            Some((l, b)) => norm(b, l.forward(&x)?, mode.train)?,
             None => x.clone(),
         };
         (h + s)?.relu()
+    }
+
+    /// Training forward through [`crate::ops`].
+    fn forward_fused(&self, x: &Input) -> Result<Tensor> {
+        let h = linear_norm(&self.l1, &self.bn1, x, true)?;
+        let h = linear_norm(&self.l2, &self.bn2, &Input::Rows(&h), false)?;
+        let s = match &self.shortcut {
+            Some((l, b)) => linear_norm(l, b, x, false)?,
+            None => x.assembled()?.contiguous()?,
+        };
+        h.contiguous()?.apply_op2(&s, ops::AddRelu)
     }
 
     fn folded(&self) -> Result<ResBlock> {
@@ -245,10 +387,14 @@ impl Mlp {
         Ok(Mlp(blocks))
     }
 
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let mut h = x.clone();
-        for b in &self.0 {
-            h = b.forward_t(&h, train)?;
+    fn forward_t(&self, x: &Input, mode: Mode) -> Result<Tensor> {
+        let mut blocks = self.0.iter();
+        let mut h = match blocks.next() {
+            Some(b) => b.forward_t(x, mode)?,
+            None => x.assembled()?,
+        };
+        for b in blocks {
+            h = b.forward_t(&Input::Rows(&h), mode)?;
         }
         Ok(h)
     }
@@ -258,8 +404,10 @@ impl Mlp {
     }
 }
 
-fn pool(x: &Tensor, pooling: Pooling) -> Result<Tensor> {
+/// `[B, N, C]` → `[B, C]`.
+fn pool(x: &Tensor, pooling: Pooling, mode: Mode) -> Result<Tensor> {
     match pooling {
+        Pooling::Max if mode.train && mode.fused => x.contiguous()?.apply_op1(ops::MaxPool),
         Pooling::Max => x.max(1),
         Pooling::Sum => x.sum(1),
     }
@@ -296,11 +444,11 @@ impl Stn {
     }
 
     /// `x`: `[B·N, C]` rows of B patches; returns `[B, out]`.
-    fn forward_t(&self, x: &Tensor, b: usize, train: bool) -> Result<Tensor> {
-        let h = self.point.forward_t(x, train)?;
+    fn forward_t(&self, x: &Tensor, b: usize, mode: Mode) -> Result<Tensor> {
+        let h = self.point.forward_t(&Input::Rows(x), mode)?;
         let c = h.dim(1)?;
-        let g = pool(&h.reshape((b, (), c))?, self.pooling)?;
-        self.out.forward(&self.fc.forward_t(&g, train)?)
+        let g = pool(&h.reshape((b, (), c))?, self.pooling, mode)?;
+        self.out.forward(&self.fc.forward_t(&Input::Rows(&g), mode)?)
     }
 }
 
@@ -344,6 +492,8 @@ pub struct PcpNet {
     global: Mlp,
     head: Mlp,
     out: Linear,
+    /// Train on the CPU through [`crate::ops`].
+    fused: bool,
 }
 
 /// A folded ResBlock's layers (for [`crate::infer`]).
@@ -430,6 +580,7 @@ impl PcpNet {
             head: Mlp::new(head_in, &config.head_widths, m, vb.pp("head"))?,
             out: candle_nn::linear(head_w, config.outputs(), vb.pp("out"))?,
             config: config.clone(),
+            fused: true,
         })
     }
 
@@ -444,6 +595,7 @@ impl PcpNet {
             global: self.global.folded()?,
             head: self.head.folded()?,
             out: self.out.clone(),
+            fused: self.fused,
         })
     }
 
@@ -452,15 +604,25 @@ impl PcpNet {
         &self.config
     }
 
+    /// Whether training on the CPU runs through this crate's fused ops ([`crate::ops`], the default) or candle's
+    /// own composition (the reference they are tested against; a GPU always uses candle's).
+    pub fn set_fused_training(&mut self, on: bool) {
+        self.fused = on;
+    }
+
     /// Runs `patches` (`[B, N, 3]`, f32) in training (`train`, batch statistics) or inference mode.
     pub fn forward_t(&self, patches: &Tensor, train: bool) -> Result<Output> {
         let (b, n, _) = patches.dims3()?;
         let dev = patches.device();
+        let mode = Mode {
+            train,
+            fused: self.fused && dev.is_cpu(),
+        };
         let rows = patches.reshape((b * n, 3))?;
         let (x, rotation) = match &self.qstn {
             Some(stn) => {
                 let identity = Tensor::new(&[1f32, 0., 0., 0.], dev)?.unsqueeze(0)?;
-                let q = stn.forward_t(&rows, b, train)?.broadcast_add(&identity)?;
+                let q = stn.forward_t(&rows, b, mode)?.broadcast_add(&identity)?;
                 let r = quaternion_to_rotation(&q)?;
                 (patches.matmul(&r)?, r)
             }
@@ -469,27 +631,28 @@ impl PcpNet {
                 Tensor::eye(3, DType::F32, dev)?.unsqueeze(0)?.repeat((b, 1, 1))?,
             ),
         };
-        let mut local = self.local.forward_t(&x.reshape((b * n, 3))?, train)?;
+        let mut local = self.local.forward_t(&Input::Rows(&x.reshape((b * n, 3))?), mode)?;
         let c = local.dim(1)?;
         if let Some(stn) = &self.fstn {
             let eye = Tensor::eye(c, DType::F32, dev)?.reshape((1, c * c))?;
             let t = stn
-                .forward_t(&local, b, train)?
+                .forward_t(&local, b, mode)?
                 .broadcast_add(&eye)?
                 .reshape((b, c, c))?;
             local = local.reshape((b, n, c))?.matmul(&t)?.reshape((b * n, c))?;
         }
-        let g = self.global.forward_t(&local, train)?;
+        let g = self.global.forward_t(&Input::Rows(&local), mode)?;
         let gc = g.dim(1)?;
-        let pooled = pool(&g.reshape((b, n, gc))?, self.config.pooling)?;
+        let pooled = pool(&g.reshape((b, n, gc))?, self.config.pooling, mode)?;
         let head_in = match self.config.head {
-            Head::Center => pooled.clone(),
-            Head::Dense => {
-                let spread = pooled.unsqueeze(1)?.broadcast_as((b, n, gc))?.reshape((b * n, gc))?;
-                Tensor::cat(&[&local, &spread], 1)?
-            }
+            Head::Center => Input::Rows(&pooled),
+            Head::Dense => Input::Split {
+                local: &local,
+                pooled: &pooled,
+                points: n,
+            },
         };
-        let mut y = self.out.forward(&self.head.forward_t(&head_in, train)?)?;
+        let mut y = self.out.forward(&self.head.forward_t(&head_in, mode)?)?;
         if self.config.head == Head::Dense {
             y = y.reshape((b, n, self.config.outputs()))?;
         }

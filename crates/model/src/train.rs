@@ -106,6 +106,13 @@ pub struct TrainOptions {
     pub early_stop: Option<usize>,
     /// Threads for patch extraction.
     pub threads: usize,
+    /// Train through the fused CPU ops ([`crate::ops`]); `false`: candle's own composition (slower, for comparison).
+    #[serde(default = "fused_by_default")]
+    pub fused_ops: bool,
+}
+
+fn fused_by_default() -> bool {
+    true
 }
 
 impl Default for TrainOptions {
@@ -124,6 +131,7 @@ impl Default for TrainOptions {
             seed: 1,
             early_stop: None,
             threads: 2,
+            fused_ops: true,
         }
     }
 }
@@ -448,7 +456,8 @@ pub fn train(
         path: out.to_path_buf(),
         source: e,
     })?;
-    let (net, vars): (PcpNet, VarMap) = fresh(config, options.seed, &device)?;
+    let (mut net, vars): (PcpNet, VarMap) = fresh(config, options.seed, &device)?;
+    net.set_fused_training(options.fused_ops);
     let checkpoint = out.join("checkpoint.safetensors");
     let state_path = out.join("state.json");
     let mut state = State {

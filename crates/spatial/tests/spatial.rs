@@ -523,7 +523,11 @@ fn cloud_knn_is_exact_on_a_quantised_grid_full_of_ties() {
     for i in 0..30 {
         for j in 0..30 {
             for l in 0..3 {
-                xyz.push([612_000.0 + i as f64 * 0.01, 4_200_000.0 + j as f64 * 0.01, 35.0 + l as f64 * 0.01]);
+                xyz.push([
+                    612_000.0 + i as f64 * 0.01,
+                    4_200_000.0 + j as f64 * 0.01,
+                    35.0 + l as f64 * 0.01,
+                ]);
             }
         }
     }

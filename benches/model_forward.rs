@@ -120,6 +120,95 @@ fn main() {
             engine_flops_per_patch(&config) / 1e6
         );
     }
+    // Candidates for the CPU preset: what one pass of a dense denoiser costs per point at the pipeline's 4 patches
+    // per point (a point's cost barely depends on N: patches per point fall as 4/N while a patch's cost grows as N).
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!("\npreset candidates, dense denoiser, engine, {threads} threads, 4 patches per point, medians of 5:");
+    let fast = Config::fast(Stage::Denoise, Head::Dense);
+    let variant = |name: &str,
+                   points: usize,
+                   qstn: (Vec<usize>, Vec<usize>),
+                   local: Vec<usize>,
+                   global: Vec<usize>,
+                   head: Vec<usize>| Config {
+        preset: name.into(),
+        points,
+        qstn: Some(qstn),
+        local,
+        global,
+        head_widths: head,
+        ..fast.clone()
+    };
+    for config in [
+        variant(
+            "narrow",
+            64,
+            (vec![16, 32, 64], vec![32]),
+            vec![16, 16],
+            vec![32, 64],
+            vec![32, 16],
+        ),
+        variant(
+            "narrow-128",
+            128,
+            (vec![16, 32, 64], vec![32]),
+            vec![16, 16],
+            vec![32, 64],
+            vec![32, 16],
+        ),
+        Config {
+            preset: "fast-64".into(),
+            points: 64,
+            ..fast.clone()
+        },
+        fast.clone(),
+        Config {
+            preset: "fast-256".into(),
+            points: 256,
+            ..fast.clone()
+        },
+        Config {
+            preset: "fast+fstn".into(),
+            fstn: Some((vec![32, 64], vec![64])),
+            ..fast.clone()
+        },
+        variant(
+            "wide",
+            128,
+            (vec![64, 128, 256], vec![128]),
+            vec![64, 64],
+            vec![64, 128, 256],
+            vec![128, 64],
+        ),
+    ] {
+        let (net, vars) = fresh(&config, 1, &dev).unwrap();
+        let params = pointclean_model::parameter_count(&vars);
+        let engine = Inference::new(&net.folded().unwrap()).unwrap();
+        let batch = 256;
+        let x = Tensor::randn(0f32, 0.5, (batch, config.points, 3), &dev).unwrap();
+        let xs = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        engine.predict(&xs, batch, threads);
+        let secs = median(
+            (0..5)
+                .map(|_| {
+                    let t = Instant::now();
+                    std::hint::black_box(engine.predict(&xs, batch, threads));
+                    t.elapsed().as_secs_f64()
+                })
+                .collect(),
+        );
+        let pps = batch as f64 / secs;
+        let points_per_s = pps * config.points as f64 / 4.0;
+        println!(
+            "  {:<10} N={:<3} {:>8} params {:>9.0} patches/s {:>10.0} points/s per pass  {:>6.1} GFLOP/s",
+            config.preset,
+            config.points,
+            params,
+            pps,
+            points_per_s,
+            engine_flops_per_patch(&config) * pps / 1e9
+        );
+    }
     // What gemm reaches on the engine's own shapes: groups of 2048 rows, one single-threaded gemm per thread.
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     for (k, n) in [(32usize, 64usize), (64, 128), (128, 128)] {

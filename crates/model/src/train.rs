@@ -107,11 +107,15 @@ pub struct TrainOptions {
     /// Threads for patch extraction.
     pub threads: usize,
     /// Train through the fused CPU ops ([`crate::ops`]); `false`: candle's own composition (slower, for comparison).
-    #[serde(default = "fused_by_default")]
+    #[serde(default = "yes")]
     pub fused_ops: bool,
+    /// Shuffle each epoch's patches across its examples before batching (`false`: every batch holds the patches of
+    /// one example, one noise level and outlier fraction — what the models shipped before this option trained on).
+    #[serde(default = "yes")]
+    pub mix_examples: bool,
 }
 
-fn fused_by_default() -> bool {
+fn yes() -> bool {
     true
 }
 
@@ -132,6 +136,7 @@ impl Default for TrainOptions {
             early_stop: None,
             threads: 2,
             fused_ops: true,
+            mix_examples: true,
         }
     }
 }
@@ -254,16 +259,22 @@ fn per_prediction(
     })
 }
 
-fn make_batches(
-    config: &Config,
-    options: &TrainOptions,
-    ex: &Example,
-    seed: u64,
-    device: &Device,
-) -> candle_core::Result<Vec<Batch>> {
+/// One patch with its targets, before batching (so that a batch can mix patches of different examples).
+struct Record {
+    /// `N × 3` normalised coordinates.
+    xyz: Vec<f32>,
+    /// `N` flags: 1 for a real point, 0 for padding.
+    mask: Vec<f32>,
+    /// Per-prediction targets (`width` values, × N for the dense head), or for L_a the clean points around the
+    /// centre (`M × 3`, M ≤ 4N).
+    values: Vec<f32>,
+}
+
+/// The patches of one example, with their targets.
+fn patch_records(config: &Config, options: &TrainOptions, ex: &Example, seed: u64) -> Vec<Record> {
     let n = config.points;
     let ids: Vec<u64> = (0..ex.noisy.len() as u64).collect();
-    let cloud = Cloud::new(ex.noisy.clone(), ids.clone());
+    let cloud = Cloud::new(ex.noisy.clone(), ids);
     let mut rng = SplitMix64::new(seed);
     let count = options.patches_per_example.min(ex.noisy.len().max(1));
     let centers: Vec<u32> = (0..count)
@@ -280,105 +291,127 @@ fn make_batches(
         .clean
         .as_ref()
         .map(|c| Cloud::new(c.clone(), (0..c.len() as u64).collect()));
-    let mut out = Vec::new();
     let (mut s, mut near) = (Vec::new(), Vec::new());
-    for start in (0..pb.len()).step_by(options.batch.max(1)) {
-        let end = (start + options.batch).min(pb.len());
-        let b = end - start;
-        let patches = Tensor::from_slice(&pb.xyz[start * n * 3..end * n * 3], (b, n, 3), device)?;
-        let real: Vec<f32> = pb.members[start * n..end * n]
-            .iter()
-            .map(|&m| (m != PADDING) as u8 as f32)
-            .collect();
-        let point_mask = Tensor::from_vec(real, (b, n), device)?;
-        let batch = match config.stage {
-            Stage::Outliers => {
-                let labels = ex.labels.as_ref().expect("outlier examples carry labels");
-                let v: Vec<f32> = match config.head {
-                    Head::Center => pb.centers[start..end]
-                        .iter()
-                        .map(|&c| labels[c as usize] as u8 as f32)
-                        .collect(),
-                    Head::Dense => pb.members[start * n..end * n]
-                        .iter()
-                        .map(|&m| {
-                            if m == PADDING {
-                                0.0
-                            } else {
-                                labels[m as usize] as u8 as f32
-                            }
-                        })
-                        .collect(),
-                };
-                per_prediction(config.head, patches, point_mask, v, 1, device)?
-            }
-            Stage::Denoise => {
-                let clean = clean_cloud.as_ref().expect("denoising examples carry a clean cloud");
-                match options.denoise_loss {
-                    DenoiseLoss::NearestFarthest => {
-                        // Clean points within r of each noisy centre, in the centre's patch frame; capped at 4N.
-                        let mut lists: Vec<Vec<[f32; 3]>> = Vec::with_capacity(b);
-                        for &c in &pb.centers[start..end] {
-                            let p = ex.noisy[c as usize];
-                            clean.ball(&p, ex.radius, &mut s, &mut near);
-                            let inv = 1.0 / ex.radius;
-                            lists.push(
-                                near.iter()
-                                    .take(4 * n)
-                                    .map(|m| {
-                                        let q = clean.xyz()[m.index as usize];
-                                        [0, 1, 2].map(|k| ((q[k] - p[k]) * inv) as f32)
-                                    })
-                                    .collect(),
-                            );
+    let inv = 1.0 / ex.radius;
+    (0..pb.len())
+        .map(|p| {
+            let members = &pb.members[p * n..(p + 1) * n];
+            let centre = ex.noisy[pb.centers[p] as usize];
+            let values = match config.stage {
+                Stage::Outliers => {
+                    let labels = ex.labels.as_ref().expect("outlier examples carry labels");
+                    let label = |m: u32| {
+                        if m == PADDING {
+                            0.0
+                        } else {
+                            labels[m as usize] as u8 as f32
                         }
-                        let m = lists.iter().map(Vec::len).max().unwrap_or(0).max(1);
-                        let mut t = vec![0f32; b * m * 3];
-                        let mut mask = vec![0f32; b * m];
-                        for (i, l) in lists.iter().enumerate() {
-                            for (j, q) in l.iter().enumerate() {
-                                t[(i * m + j) * 3..(i * m + j) * 3 + 3].copy_from_slice(q);
-                                mask[i * m + j] = 1.0;
-                            }
-                        }
-                        Batch {
-                            patches,
-                            targets: Tensor::from_vec(t, (b, m, 3), device)?,
-                            target_mask: Some(Tensor::from_vec(mask, (b, m), device)?),
-                            point_mask: Some(point_mask),
-                        }
-                    }
-                    DenoiseLoss::NearestClean => {
-                        // Target of each predicted point: its nearest clean point, in its patch frame.
-                        let rows: Vec<(usize, u32)> = match config.head {
-                            Head::Center => pb.centers[start..end]
-                                .iter()
-                                .enumerate()
-                                .map(|(i, &c)| (i, c))
-                                .collect(),
-                            Head::Dense => (start * n..end * n).map(|r| (r / n - start, pb.members[r])).collect(),
-                        };
-                        let mut t = Vec::with_capacity(rows.len() * 3);
-                        for (i, m) in rows {
-                            let centre = ex.noisy[pb.centers[start + i] as usize];
-                            if m == PADDING {
-                                t.extend([0f32; 3]);
-                                continue;
-                            }
-                            clean.knn(&ex.noisy[m as usize], 1, None, &mut s, &mut near);
-                            let q = near
-                                .first()
-                                .map_or(ex.noisy[m as usize], |k| clean.xyz()[k.index as usize]);
-                            t.extend([0, 1, 2].map(|k| ((q[k] - centre[k]) / ex.radius) as f32));
-                        }
-                        per_prediction(config.head, patches, point_mask, t, 3, device)?
+                    };
+                    match config.head {
+                        Head::Center => vec![label(pb.centers[p])],
+                        Head::Dense => members.iter().map(|&m| label(m)).collect(),
                     }
                 }
+                Stage::Denoise => {
+                    let clean = clean_cloud.as_ref().expect("denoising examples carry a clean cloud");
+                    let frame = |q: [f64; 3]| [0, 1, 2].map(|k| ((q[k] - centre[k]) * inv) as f32);
+                    match options.denoise_loss {
+                        // Clean points within r of the noisy centre, in the centre's patch frame; capped at 4N.
+                        DenoiseLoss::NearestFarthest => {
+                            clean.ball(&centre, ex.radius, &mut s, &mut near);
+                            near.iter()
+                                .take(4 * n)
+                                .flat_map(|m| frame(clean.xyz()[m.index as usize]))
+                                .collect()
+                        }
+                        // Target of each predicted point: its nearest clean point, in the patch frame.
+                        DenoiseLoss::NearestClean => {
+                            let rows: Vec<u32> = match config.head {
+                                Head::Center => vec![pb.centers[p]],
+                                Head::Dense => members.to_vec(),
+                            };
+                            rows.iter()
+                                .flat_map(|&m| {
+                                    if m == PADDING {
+                                        return [0f32; 3];
+                                    }
+                                    clean.knn(&ex.noisy[m as usize], 1, None, &mut s, &mut near);
+                                    let q = near
+                                        .first()
+                                        .map_or(ex.noisy[m as usize], |k| clean.xyz()[k.index as usize]);
+                                    frame(q)
+                                })
+                                .collect()
+                        }
+                    }
+                }
+            };
+            Record {
+                xyz: pb.xyz[p * n * 3..(p + 1) * n * 3].to_vec(),
+                mask: members.iter().map(|&m| (m != PADDING) as u8 as f32).collect(),
+                values,
             }
-        };
-        out.push(batch);
+        })
+        .collect()
+}
+
+/// A batch of `records`.
+fn assemble(
+    config: &Config,
+    options: &TrainOptions,
+    records: &[&Record],
+    device: &Device,
+) -> candle_core::Result<Batch> {
+    let (b, n) = (records.len(), config.points);
+    let cat = |f: &dyn Fn(&Record) -> &[f32]| records.iter().flat_map(|r| f(r).iter().copied()).collect::<Vec<f32>>();
+    let patches = Tensor::from_vec(cat(&|r| &r.xyz), (b, n, 3), device)?;
+    let point_mask = Tensor::from_vec(cat(&|r| &r.mask), (b, n), device)?;
+    if config.stage == Stage::Denoise && options.denoise_loss == DenoiseLoss::NearestFarthest {
+        let m = records.iter().map(|r| r.values.len() / 3).max().unwrap_or(0).max(1);
+        let mut t = vec![0f32; b * m * 3];
+        let mut mask = vec![0f32; b * m];
+        for (i, r) in records.iter().enumerate() {
+            t[i * m * 3..i * m * 3 + r.values.len()].copy_from_slice(&r.values);
+            mask[i * m..i * m + r.values.len() / 3].fill(1.0);
+        }
+        return Ok(Batch {
+            patches,
+            targets: Tensor::from_vec(t, (b, m, 3), device)?,
+            target_mask: Some(Tensor::from_vec(mask, (b, m), device)?),
+            point_mask: Some(point_mask),
+        });
     }
-    Ok(out)
+    per_prediction(
+        config.head,
+        patches,
+        point_mask,
+        cat(&|r| &r.values),
+        config.outputs(),
+        device,
+    )
+}
+
+/// The batches of one step's worth of examples: their patches in one list, shuffled across the examples when
+/// `options.mix_examples` (so that BatchNorm's batch statistics do not reveal an example's noise level or outlier
+/// fraction, which eval mode cannot see), then cut into batches.
+fn make_batches(
+    config: &Config,
+    options: &TrainOptions,
+    records: &[Record],
+    seed: u64,
+    device: &Device,
+) -> candle_core::Result<Vec<Batch>> {
+    let mut order: Vec<&Record> = records.iter().collect();
+    if options.mix_examples {
+        let mut rng = SplitMix64::new(seed);
+        for i in (1..order.len()).rev() {
+            order.swap(i, rng.below(i as u64 + 1) as usize);
+        }
+    }
+    order
+        .chunks(options.batch.max(1))
+        .map(|c| assemble(config, options, c, device))
+        .collect()
 }
 
 fn batch_loss(net: &PcpNet, batch: &Batch, options: &TrainOptions, train: bool) -> candle_core::Result<Tensor> {
@@ -494,31 +527,45 @@ pub fn train(
     for epoch in state.epoch..options.epochs {
         let t = Instant::now();
         let mut losses = Vec::new();
-        let steps_per_example = options.patches_per_example.div_ceil(options.batch.max(1));
-        let steps = steps_per_example * training.len();
-        let mut step = 0;
+        let mut records = Vec::new();
+        let mut batches = Vec::new();
         for i in 0..training.len() {
             let ex = training.example(epoch, i);
             let seed = options.seed ^ ((epoch as u64) << 32) ^ (i as u64).wrapping_mul(0x9E37_79B9);
-            for batch in make_batches(config, options, &ex, seed, &device)? {
-                let l = batch_loss(&net, &batch, options, true)?;
-                opt.step(&l)?;
-                let v = l.to_scalar::<f32>()?;
-                losses.push(v as f64);
-                progress(Event::Step {
-                    epoch,
-                    step,
-                    steps,
-                    loss: v,
-                });
-                step += 1;
+            let mut r = patch_records(config, options, &ex, seed);
+            if options.mix_examples {
+                records.append(&mut r);
+            } else {
+                batches.extend(make_batches(config, options, &r, 0, &device)?);
             }
+        }
+        batches.extend(make_batches(
+            config,
+            options,
+            &records,
+            options.seed ^ 0xB47C ^ epoch as u64,
+            &device,
+        )?);
+        drop(records);
+        let steps = batches.len();
+        for (step, batch) in batches.iter().enumerate() {
+            let l = batch_loss(&net, batch, options, true)?;
+            opt.step(&l)?;
+            let v = l.to_scalar::<f32>()?;
+            losses.push(v as f64);
+            progress(Event::Step {
+                epoch,
+                step,
+                steps,
+                loss: v,
+            });
         }
         let train_loss = losses.iter().sum::<f64>() / losses.len().max(1) as f64;
         let mut vl = Vec::new();
         for i in 0..validation.len() {
             let ex = validation.example(0, i);
-            for batch in make_batches(config, options, &ex, options.seed ^ 0x5A5A ^ i as u64, &device)? {
+            let records = patch_records(config, options, &ex, options.seed ^ 0x5A5A ^ i as u64);
+            for batch in make_batches(config, options, &records, 0, &device)? {
                 vl.push(batch_loss(&net, &batch, options, false)?.to_scalar::<f32>()? as f64);
             }
         }

@@ -463,15 +463,7 @@ pub fn clean_file(
                 halo,
             )?,
         };
-        report.tile_size = {
-            let b = tiling.core_bounds(0);
-            let s = b.max[0] - b.min[0];
-            if s.is_finite() {
-                s
-            } else {
-                extent.max[0] - extent.min[0]
-            }
-        };
+        report.tile_size = tiling.tile_size();
         progress(Event::Note(format!(
             "radius {:.6} ({}), halo {:.6}, {} tile(s) of {:.3}",
             choice.radius,

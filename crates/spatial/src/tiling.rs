@@ -160,6 +160,11 @@ impl Tiling {
         self.counts
     }
 
+    /// Side of a tile's core (edge tiles' cores also reach out to infinity).
+    pub fn tile_size(&self) -> f64 {
+        self.size[0]
+    }
+
     /// Halo width.
     pub fn halo(&self) -> f64 {
         self.halo

@@ -287,6 +287,41 @@ fn corrupt_then_eval_reports_the_papers_metrics() {
     ]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["chamfer"], 0.0);
+    // A cleaned copy carries the input's `outlier` column (the truth) through; its prediction is the class it got.
+    let cleaned = tmp.path().join("cleaned.ply");
+    let o = run(&[
+        "clean",
+        noisy.to_str().unwrap(),
+        "-o",
+        cleaned.to_str().unwrap(),
+        "--no-denoise",
+        "--outliers",
+        "classify",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (info, all) = pointclean_io::read_all(&cleaned).unwrap();
+    let cols = pointclean_io::columns(&info, &all).unwrap();
+    let predicted: Vec<bool> = cols[info.schema.find("classification").unwrap()]
+        .iter()
+        .map(|&c| c == 7.0)
+        .collect();
+    let truth: Vec<bool> = text.lines().map(|l| l == "1").collect();
+    let hits = truth.iter().zip(&predicted).filter(|(t, p)| **t && **p).count() as f64;
+    let o = run(&[
+        "eval",
+        "--reference",
+        clean.to_str().unwrap(),
+        "--input",
+        cleaned.to_str().unwrap(),
+        "--labels",
+        labels.to_str().unwrap(),
+        "--predicted",
+        cleaned.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["outliers"]["recall"].as_f64().unwrap(), hits / 1500.0, "{v}");
     // Mismatched label counts are an error.
     std::fs::write(tmp.path().join("short.txt"), "0\n1\n").unwrap();
     let o = run(&[

@@ -105,18 +105,33 @@ pub fn corrupt(input: &Path, output: &Path, o: &CorruptOptions) -> Result<()> {
     Ok(())
 }
 
-fn read_flags(path: &Path) -> Result<Vec<bool>> {
+/// Which attribute of a cloud says "outlier" first: a labelled test cloud's `outlier` for the truth; for a
+/// prediction, the `classification` that `pointclean clean` set (a labelled input's `outlier` column passes
+/// through cleaning untouched, so reading it would score the truth against itself).
+#[derive(Clone, Copy, PartialEq)]
+enum Flags {
+    Truth,
+    Predicted,
+}
+
+fn read_flags(path: &Path, which: Flags) -> Result<Vec<bool>> {
     if matches!(
         Format::from_extension(path),
         Some(Format::Las | Format::Laz | Format::Ply)
     ) {
         let (info, all) = pointclean_io::read_all(path)?;
         let cols = pointclean_io::columns(&info, &all)?;
-        if let Some(i) = info.schema.find("outlier") {
-            return Ok(cols[i].iter().map(|&v| v != 0.0).collect());
-        }
-        if let Some(i) = info.schema.find("classification") {
-            return Ok(cols[i].iter().map(|&v| v == 7.0 || v == 18.0).collect());
+        let order = match which {
+            Flags::Truth => ["outlier", "classification"],
+            Flags::Predicted => ["classification", "outlier"],
+        };
+        for name in order {
+            if let Some(i) = info.schema.find(name) {
+                return Ok(cols[i]
+                    .iter()
+                    .map(|&v| if name == "outlier" { v != 0.0 } else { v == 7.0 || v == 18.0 })
+                    .collect());
+            }
         }
         bail!(
             "{}: no 'outlier' or 'classification' attribute to read flags from",
@@ -161,7 +176,8 @@ pub struct EvalOptions {
     /// True outlier labels (0/1 per line, or a cloud with `outlier` / class 7 points).
     #[arg(long)]
     pub labels: Option<PathBuf>,
-    /// Predicted outlier flags, same forms as --labels.
+    /// Predicted outlier flags, same forms as --labels; a cloud's `classification` (what `clean --outliers
+    /// classify` sets) is read before its `outlier` column (which a labelled input carries through cleaning).
     #[arg(long)]
     pub predicted: Option<PathBuf>,
     /// A mesh for point-to-surface distances.
@@ -226,7 +242,7 @@ pub fn eval(o: &EvalOptions) -> Result<()> {
     };
     let outliers = match (&o.labels, &o.predicted) {
         (Some(l), Some(p)) => {
-            let (truth, pred) = (read_flags(l)?, read_flags(p)?);
+            let (truth, pred) = (read_flags(l, Flags::Truth)?, read_flags(p, Flags::Predicted)?);
             if truth.len() != pred.len() {
                 bail!(
                     "{} has {} labels, {} has {} predictions",

@@ -484,7 +484,8 @@ pub fn train(
     resume: bool,
     progress: &mut dyn FnMut(Event),
 ) -> crate::Result<TrainSummary> {
-    let device = Device::Cpu;
+    // The first GPU when built with the `cuda` feature and one is present (candle's own ops there), else the CPU.
+    let device = Device::cuda_if_available(0)?;
     std::fs::create_dir_all(out).map_err(|e| crate::Error::Io {
         path: out.to_path_buf(),
         source: e,

@@ -54,6 +54,22 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// The engine's patches/s on `batch` patches over every thread, median of 5 after a warm-up.
+fn engine_patches_per_second(engine: &Inference, xs: &[f32], batch: usize) -> f64 {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    engine.predict(xs, batch, threads);
+    let secs = median(
+        (0..5)
+            .map(|_| {
+                let t = Instant::now();
+                std::hint::black_box(engine.predict(xs, batch, threads));
+                t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    );
+    batch as f64 / secs
+}
+
 fn main() {
     let dev = Device::Cpu;
     println!(
@@ -96,18 +112,7 @@ fn main() {
         );
         let engine = Inference::new(&net).unwrap();
         let xs = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        engine.predict(&xs, batch, threads);
-        let secs = median(
-            (0..5)
-                .map(|_| {
-                    let t = Instant::now();
-                    std::hint::black_box(engine.predict(&xs, batch, threads));
-                    t.elapsed().as_secs_f64()
-                })
-                .collect(),
-        );
-        let epps = batch as f64 / secs;
+        let epps = engine_patches_per_second(&engine, &xs, batch);
         println!(
             "  engine  {:<6} {:?} {:?} N={:<3} B={batch:<4} {:>9.0} patches/s  {:>6.1} GFLOP/s  ({:.1}× candle, {:.2} MFLOP/patch done)",
             config.preset,
@@ -187,17 +192,7 @@ fn main() {
         let batch = 256;
         let x = Tensor::randn(0f32, 0.5, (batch, config.points, 3), &dev).unwrap();
         let xs = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        engine.predict(&xs, batch, threads);
-        let secs = median(
-            (0..5)
-                .map(|_| {
-                    let t = Instant::now();
-                    std::hint::black_box(engine.predict(&xs, batch, threads));
-                    t.elapsed().as_secs_f64()
-                })
-                .collect(),
-        );
-        let pps = batch as f64 / secs;
+        let pps = engine_patches_per_second(&engine, &xs, batch);
         let points_per_s = pps * config.points as f64 / 4.0;
         println!(
             "  {:<10} N={:<3} {:>8} params {:>9.0} patches/s {:>10.0} points/s per pass  {:>6.1} GFLOP/s",

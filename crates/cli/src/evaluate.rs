@@ -129,7 +129,13 @@ fn read_flags(path: &Path, which: Flags) -> Result<Vec<bool>> {
             if let Some(i) = info.schema.find(name) {
                 return Ok(cols[i]
                     .iter()
-                    .map(|&v| if name == "outlier" { v != 0.0 } else { v == 7.0 || v == 18.0 })
+                    .map(|&v| {
+                        if name == "outlier" {
+                            v != 0.0
+                        } else {
+                            v == 7.0 || v == 18.0
+                        }
+                    })
                     .collect());
             }
         }

@@ -610,3 +610,60 @@ pub fn train(
         seconds: start.elapsed().as_secs_f64(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Records of two examples, told apart by their first coordinate (0 or 1).
+    fn records(per_example: usize) -> Vec<Record> {
+        (0..2 * per_example)
+            .map(|i| Record {
+                xyz: vec![(i / per_example) as f32; 3 * 4],
+                mask: vec![1.0; 4],
+                values: vec![0.0; 4],
+            })
+            .collect()
+    }
+
+    fn sources(batches: &[Batch]) -> Vec<Vec<f32>> {
+        batches
+            .iter()
+            .map(|b| {
+                let v = b.patches.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                v.chunks(12).map(|p| p[0]).collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn batches_mix_examples_unless_told_not_to() {
+        let config = Config {
+            points: 4,
+            ..Config::tiny(Stage::Outliers, Head::Dense)
+        };
+        let mut options = TrainOptions {
+            batch: 8,
+            ..TrainOptions::default()
+        };
+        let recs = records(32);
+        let mixed = sources(&make_batches(&config, &options, &recs, 7, &Device::Cpu).unwrap());
+        assert_eq!(mixed.len(), 8);
+        assert!(mixed.iter().all(|b| b.len() == 8));
+        // Every patch once, and most batches hold both examples (a shuffled batch of 8 from 32 + 32 is one-sided
+        // with probability ~0.5 %; the seed is fixed).
+        assert_eq!(mixed.iter().flatten().filter(|&&s| s == 1.0).count(), 32);
+        assert!(
+            mixed.iter().filter(|b| b.contains(&0.0) && b.contains(&1.0)).count() >= 6,
+            "{mixed:?}"
+        );
+        // The same seed, the same batches.
+        assert_eq!(
+            mixed,
+            sources(&make_batches(&config, &options, &recs, 7, &Device::Cpu).unwrap())
+        );
+        options.mix_examples = false;
+        let plain = sources(&make_batches(&config, &options, &recs, 7, &Device::Cpu).unwrap());
+        assert!(plain.iter().all(|b| b.iter().all(|&s| s == b[0])), "{plain:?}");
+    }
+}

@@ -109,7 +109,7 @@ pub const AUTO_BALL_PATCHES: usize = 5;
 
 /// Bytes a point costs while its tile is cleaned (positions, two indices, inflation lists, sums): measured
 /// against the peak RSS of `benches/pipeline.rs`, with margin.
-pub const BYTES_PER_POINT: u64 = 800;
+pub const BYTES_PER_POINT: u64 = 700;
 
 /// Progress of a run, for bars.
 #[derive(Debug, Clone, PartialEq)]

@@ -379,7 +379,7 @@ fn train_writes_a_loadable_model_and_refuses_test_shapes() {
     let config = serde_json::json!({
         "preset": "tiny", "stage": "denoise", "head": "center",
         "shapes": [shape, mesh], "validation": [shape], "mesh_points": 3000,
-        "noise_levels": [0.01],
+        "noise_levels": [0.01], "validation_draws": 3,
         "options": { "epochs": 2, "batch": 16, "patches_per_example": 32, "optimizer": {"kind": "sgd", "lr": 0.01, "momentum": 0.9},
                      "denoise_loss": "nearest_clean", "alpha": 0.99, "seed": 3, "early_stop": null, "threads": 1 },
         "out": out,
@@ -389,6 +389,7 @@ fn train_writes_a_loadable_model_and_refuses_test_shapes() {
     let o = run(&["train", cfg.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("2 epochs"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("1 validation shapes × 3 draws"), "{}", stderr(&o));
     let model: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("model.json")).unwrap()).unwrap();
     assert_eq!(model["config"]["preset"], "tiny");
     assert_eq!(model["training"]["radius"], "relative:0.05");

@@ -68,6 +68,10 @@ struct TrainConfig {
     /// Train on the paper's test shapes anyway (never for a shipped model).
     #[serde(default)]
     allow_test_shapes: bool,
+    /// Corrupted draws of each validation shape (each its own noise level and outlier fraction): one draw makes a
+    /// noisy validation loss.
+    #[serde(default = "one")]
+    validation_draws: usize,
 }
 
 fn default_mesh_points() -> usize {
@@ -115,6 +119,10 @@ fn is_test_shape(p: &Path) -> bool {
         .unwrap_or_default();
     let stem = stem.trim_end_matches("100k");
     TEST_SHAPES.contains(&stem)
+}
+
+fn one() -> usize {
+    1
 }
 
 fn load(path: &Path, mesh_points: usize, max_points: Option<usize>, seed: u64) -> Result<Vec<[f64; 3]>> {
@@ -297,6 +305,12 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
             .map(|(i, p)| load(p, tc.mesh_points, tc.max_points, options.seed ^ i as u64))
             .collect()
     };
+    let validation_set = || -> Result<Vec<Vec<[f64; 3]>>> {
+        let v = load_all(&validation)?;
+        Ok((0..tc.validation_draws.max(1))
+            .flat_map(|_| v.iter().cloned())
+            .collect())
+    };
     let gen = |shapes: Vec<Vec<[f64; 3]>>, salt: u64| Generated {
         shapes,
         stage: tc.stage,
@@ -325,20 +339,21 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
         }
         (
             Box::new(Pairs { examples: ex }),
-            Box::new(gen(load_all(&validation)?, 0xBEEF)),
+            Box::new(gen(validation_set()?, 0xBEEF)),
         )
     } else {
         if shapes.is_empty() {
             bail!("{}: no training shapes", config_path.display());
         }
         eprintln!(
-            "pointclean: train: loading {} shapes, {} validation shapes",
+            "pointclean: train: loading {} shapes, {} validation shapes × {} draws",
             shapes.len(),
-            validation.len()
+            validation.len(),
+            tc.validation_draws.max(1)
         );
         (
             Box::new(gen(load_all(&shapes)?, 0)),
-            Box::new(gen(load_all(&validation)?, 0xBEEF)),
+            Box::new(gen(validation_set()?, 0xBEEF)),
         )
     };
     let info = TrainingInfo {

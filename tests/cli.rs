@@ -228,6 +228,29 @@ fn write_sphere(path: &Path, n: usize) {
     std::fs::write(path, s).unwrap();
 }
 
+/// `pointclean eval --reference R --input I [--labels L --predicted P] [--json]`.
+fn eval(reference: &Path, input: &Path, outliers: Option<(&Path, &Path)>, json: bool) -> Output {
+    let mut args = vec![
+        "eval",
+        "--reference",
+        reference.to_str().unwrap(),
+        "--input",
+        input.to_str().unwrap(),
+    ];
+    if let Some((labels, predicted)) = outliers {
+        args.extend([
+            "--labels",
+            labels.to_str().unwrap(),
+            "--predicted",
+            predicted.to_str().unwrap(),
+        ]);
+    }
+    if json {
+        args.push("--json");
+    }
+    run(&args)
+}
+
 #[test]
 fn corrupt_then_eval_reports_the_papers_metrics() {
     let tmp = tempfile::tempdir().unwrap();
@@ -261,30 +284,12 @@ fn corrupt_then_eval_reports_the_papers_metrics() {
     let text = std::fs::read_to_string(&labels).unwrap();
     assert_eq!(text.lines().filter(|l| *l == "1").count(), 1500);
     // Perfect predictions score 1; the noisy cloud is farther from the sphere than the sphere itself.
-    let o = run(&[
-        "eval",
-        "--reference",
-        clean.to_str().unwrap(),
-        "--input",
-        noisy.to_str().unwrap(),
-        "--labels",
-        labels.to_str().unwrap(),
-        "--predicted",
-        noisy.to_str().unwrap(),
-        "--json",
-    ]);
+    let o = eval(&clean, &noisy, Some((&labels, &noisy)), true);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["outliers"]["f1"], 1.0);
     assert!(v["chamfer"].as_f64().unwrap() > 1e-4);
-    let o = run(&[
-        "eval",
-        "--reference",
-        clean.to_str().unwrap(),
-        "--input",
-        clean.to_str().unwrap(),
-        "--json",
-    ]);
+    let o = eval(&clean, &clean, None, true);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["chamfer"], 0.0);
     // A cleaned copy carries the input's `outlier` column (the truth) through; its prediction is the class it got.
@@ -307,34 +312,13 @@ fn corrupt_then_eval_reports_the_papers_metrics() {
         .collect();
     let truth: Vec<bool> = text.lines().map(|l| l == "1").collect();
     let hits = truth.iter().zip(&predicted).filter(|(t, p)| **t && **p).count() as f64;
-    let o = run(&[
-        "eval",
-        "--reference",
-        clean.to_str().unwrap(),
-        "--input",
-        cleaned.to_str().unwrap(),
-        "--labels",
-        labels.to_str().unwrap(),
-        "--predicted",
-        cleaned.to_str().unwrap(),
-        "--json",
-    ]);
+    let o = eval(&clean, &cleaned, Some((&labels, &cleaned)), true);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["outliers"]["recall"].as_f64().unwrap(), hits / 1500.0, "{v}");
     // Mismatched label counts are an error.
     std::fs::write(tmp.path().join("short.txt"), "0\n1\n").unwrap();
-    let o = run(&[
-        "eval",
-        "--reference",
-        clean.to_str().unwrap(),
-        "--input",
-        noisy.to_str().unwrap(),
-        "--labels",
-        labels.to_str().unwrap(),
-        "--predicted",
-        tmp.path().join("short.txt").to_str().unwrap(),
-    ]);
+    let o = eval(&clean, &noisy, Some((&labels, &tmp.path().join("short.txt"))), false);
     assert_one_line_error(&o, "short.txt");
 }
 

@@ -121,22 +121,15 @@ fn read_flags(path: &Path, which: Flags) -> Result<Vec<bool>> {
     ) {
         let (info, all) = pointclean_io::read_all(path)?;
         let cols = pointclean_io::columns(&info, &all)?;
+        let outlier: (&str, fn(f64) -> bool) = ("outlier", |v| v != 0.0);
+        let class: (&str, fn(f64) -> bool) = ("classification", |v| v == 7.0 || v == 18.0);
         let order = match which {
-            Flags::Truth => ["outlier", "classification"],
-            Flags::Predicted => ["classification", "outlier"],
+            Flags::Truth => [outlier, class],
+            Flags::Predicted => [class, outlier],
         };
-        for name in order {
+        for (name, flagged) in order {
             if let Some(i) = info.schema.find(name) {
-                return Ok(cols[i]
-                    .iter()
-                    .map(|&v| {
-                        if name == "outlier" {
-                            v != 0.0
-                        } else {
-                            v == 7.0 || v == 18.0
-                        }
-                    })
-                    .collect());
+                return Ok(cols[i].iter().map(|&v| flagged(v)).collect());
             }
         }
         bail!(

@@ -23,14 +23,25 @@ fn slice<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
     }
 }
 
-/// Runs `f` on the contiguous `f32` data of a CPU tensor.
-fn read<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
-    let t = t.contiguous()?;
-    let (s, l) = t.storage_and_layout();
-    match &*s {
-        Storage::Cpu(c) => f(slice(c, l)?),
-        _ => bail!("fused op: CPU tensors only"),
+/// Runs `f` on the contiguous `f32` data of `K` CPU tensors at once.
+fn read<const K: usize, R>(ts: [&Tensor; K], f: impl FnOnce([&[f32]; K]) -> Result<R>) -> Result<R> {
+    let ts = ts.map(|t| t.contiguous());
+    let mut owned = Vec::with_capacity(K);
+    for t in ts {
+        owned.push(t?);
     }
+    let guards: Vec<_> = owned.iter().map(|t| t.storage_and_layout()).collect();
+    let mut slices = Vec::with_capacity(K);
+    for (s, l) in &guards {
+        match &**s {
+            Storage::Cpu(c) => slices.push(slice(c, l)?),
+            _ => bail!("fused op: CPU tensors only"),
+        }
+    }
+    let Ok(slices) = <[&[f32]; K]>::try_from(slices) else {
+        unreachable!("one slice per tensor")
+    };
+    f(slices)
 }
 
 fn tensor(v: Vec<f32>, shape: impl Into<Shape>, like: &Tensor) -> Result<Tensor> {
@@ -67,7 +78,7 @@ pub fn batch_stats(x: &Tensor) -> Result<(Vec<f64>, Vec<f64>)> {
     if r == 0 {
         bail!("batch statistics of no rows");
     }
-    read(x, |d| {
+    read([x], |[d]| {
         let sums = column_sums::<2>(r, c, |row, acc| {
             for (a, &v) in acc.iter_mut().zip(&d[row * c..(row + 1) * c]) {
                 let v = v as f64;
@@ -141,40 +152,34 @@ impl CustomOp3 for BatchNorm {
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (r, c) = x.dims2()?;
         let n = r as f64;
-        let (dx, dgamma, dbeta) = read(x, |x| {
-            read(res, |y| {
-                read(grad, |g| {
-                    read(gamma, |gamma| {
-                        let masked = |i: usize| if self.relu && y[i] <= 0.0 { 0.0 } else { g[i] };
-                        let sums = column_sums::<2>(r, c, |row, acc| {
-                            for (k, a) in acc.iter_mut().enumerate() {
-                                let i = row * c + k;
-                                let gm = masked(i) as f64;
-                                let xh = ((x[i] - self.mean[k]) * self.inv_std[k]) as f64;
-                                a[0] += gm;
-                                a[1] += gm * xh;
-                            }
-                        });
-                        let mean_g: Vec<f32> = sums.iter().map(|s| (s[0] / n) as f32).collect();
-                        let mean_gx: Vec<f32> = sums.iter().map(|s| (s[1] / n) as f32).collect();
-                        let scale: Vec<f32> = gamma.iter().zip(&self.inv_std).map(|(g, s)| g * s).collect();
-                        let mut dx = vec![0f32; r * c];
-                        dx.par_chunks_mut(BLOCK * c).enumerate().for_each(|(b, out)| {
-                            for (j, o) in out.chunks_exact_mut(c).enumerate() {
-                                let row = b * BLOCK + j;
-                                for k in 0..c {
-                                    let i = row * c + k;
-                                    let xh = (x[i] - self.mean[k]) * self.inv_std[k];
-                                    o[k] = scale[k] * (masked(i) - mean_g[k] - xh * mean_gx[k]);
-                                }
-                            }
-                        });
-                        let dgamma = sums.iter().map(|s| s[1] as f32).collect::<Vec<_>>();
-                        let dbeta = sums.iter().map(|s| s[0] as f32).collect::<Vec<_>>();
-                        Ok((dx, dgamma, dbeta))
-                    })
-                })
-            })
+        let (dx, dgamma, dbeta) = read([x, res, grad, gamma], |[x, y, g, gamma]| {
+            let masked = |i: usize| if self.relu && y[i] <= 0.0 { 0.0 } else { g[i] };
+            let sums = column_sums::<2>(r, c, |row, acc| {
+                for (k, a) in acc.iter_mut().enumerate() {
+                    let i = row * c + k;
+                    let gm = masked(i) as f64;
+                    let xh = ((x[i] - self.mean[k]) * self.inv_std[k]) as f64;
+                    a[0] += gm;
+                    a[1] += gm * xh;
+                }
+            });
+            let mean_g: Vec<f32> = sums.iter().map(|s| (s[0] / n) as f32).collect();
+            let mean_gx: Vec<f32> = sums.iter().map(|s| (s[1] / n) as f32).collect();
+            let scale: Vec<f32> = gamma.iter().zip(&self.inv_std).map(|(g, s)| g * s).collect();
+            let mut dx = vec![0f32; r * c];
+            dx.par_chunks_mut(BLOCK * c).enumerate().for_each(|(b, out)| {
+                for (j, o) in out.chunks_exact_mut(c).enumerate() {
+                    let row = b * BLOCK + j;
+                    for k in 0..c {
+                        let i = row * c + k;
+                        let xh = (x[i] - self.mean[k]) * self.inv_std[k];
+                        o[k] = scale[k] * (masked(i) - mean_g[k] - xh * mean_gx[k]);
+                    }
+                }
+            });
+            let dgamma = sums.iter().map(|s| s[1] as f32).collect::<Vec<_>>();
+            let dbeta = sums.iter().map(|s| s[0] as f32).collect::<Vec<_>>();
+            Ok((dx, dgamma, dbeta))
         })?;
         Ok((
             Some(tensor(dx, (r, c), x)?),
@@ -209,17 +214,15 @@ impl CustomOp2 for AddRelu {
     }
 
     fn bwd(&self, a: &Tensor, _b: &Tensor, res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let d = read(res, |y| {
-            read(grad, |g| {
-                let mut d = vec![0f32; y.len()];
-                d.par_chunks_mut(1 << 14).enumerate().for_each(|(b, d)| {
-                    let o = b << 14;
-                    for i in 0..d.len() {
-                        d[i] = if y[o + i] > 0.0 { g[o + i] } else { 0.0 };
-                    }
-                });
-                Ok(d)
-            })
+        let d = read([res, grad], |[y, g]| {
+            let mut d = vec![0f32; y.len()];
+            d.par_chunks_mut(1 << 14).enumerate().for_each(|(b, d)| {
+                let o = b << 14;
+                for i in 0..d.len() {
+                    d[i] = if y[o + i] > 0.0 { g[o + i] } else { 0.0 };
+                }
+            });
+            Ok(d)
         })?;
         let d = tensor(d, a.shape(), a)?;
         Ok((Some(d.clone()), Some(d)))
@@ -256,27 +259,23 @@ impl CustomOp1 for MaxPool {
 
     fn bwd(&self, arg: &Tensor, res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
         let (b, n, c) = arg.dims3()?;
-        let dx = read(arg, |x| {
-            read(res, |y| {
-                read(grad, |g| {
-                    let mut dx = vec![0f32; b * n * c];
-                    dx.par_chunks_mut(n * c).enumerate().for_each(|(p, d)| {
-                        let (x, y, g) = (
-                            &x[p * n * c..(p + 1) * n * c],
-                            &y[p * c..(p + 1) * c],
-                            &g[p * c..(p + 1) * c],
-                        );
-                        for (d, x) in d.chunks_exact_mut(c).zip(x.chunks_exact(c)) {
-                            for k in 0..c {
-                                if x[k] == y[k] {
-                                    d[k] = g[k];
-                                }
-                            }
+        let dx = read([arg, res, grad], |[x, y, g]| {
+            let mut dx = vec![0f32; b * n * c];
+            dx.par_chunks_mut(n * c).enumerate().for_each(|(p, d)| {
+                let (x, y, g) = (
+                    &x[p * n * c..(p + 1) * n * c],
+                    &y[p * c..(p + 1) * c],
+                    &g[p * c..(p + 1) * c],
+                );
+                for (d, x) in d.chunks_exact_mut(c).zip(x.chunks_exact(c)) {
+                    for k in 0..c {
+                        if x[k] == y[k] {
+                            d[k] = g[k];
                         }
-                    });
-                    Ok(dx)
-                })
-            })
+                    }
+                }
+            });
+            Ok(dx)
         })?;
         Ok(Some(tensor(dx, (b, n, c), arg)?))
     }
@@ -311,7 +310,7 @@ impl CustomOp1 for Spread {
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
         let (b, c) = arg.dims2()?;
         let n = self.points;
-        let d = read(grad, |g| {
+        let d = read([grad], |[g]| {
             let mut d = vec![0f32; b * c];
             d.par_chunks_mut(c).enumerate().for_each(|(p, d)| {
                 for row in g[p * n * c..(p + 1) * n * c].chunks_exact(c) {

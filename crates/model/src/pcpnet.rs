@@ -300,10 +300,10 @@ fn linear_norm(l: &Linear, bn: &Option<Norm>, x: &Input, relu: bool) -> Result<T
     match bn {
         Some(n) => n.train_fused(&x.times(l)?, l.bias(), relu),
         None => {
-            let y = match l.bias() {
-                Some(b) => x.times(l)?.broadcast_add(b)?,
-                None => x.times(l)?,
-            };
+            let mut y = x.times(l)?;
+            if let Some(b) = l.bias() {
+                y = y.broadcast_add(b)?;
+            }
             if relu {
                 y.relu()
             } else {

@@ -94,6 +94,18 @@ fn named(c: &Cloud, v: &[Near]) -> Vec<(f64, u64)> {
     v.iter().map(|n| (n.dist, c.original()[n.index as usize])).collect()
 }
 
+/// `Cloud::knn` at `q`, uncapped and capped at `cap`, equals the brute-force exact order.
+fn assert_knn_exact(c: &Cloud, xyz: &[[f64; 3]], orig: &[u64], q: &[f64; 3], k: usize, cap: f64) {
+    let (mut s, mut out) = (Vec::new(), Vec::new());
+    c.knn(q, k, None, &mut s, &mut out);
+    let mut want = exact_ball(xyz, orig, q, f64::INFINITY);
+    want.truncate(k);
+    assert_eq!(named(c, &out), want, "k={k} at {q:?}");
+    c.knn(q, k, Some(cap), &mut s, &mut out);
+    want.retain(|w| w.0 <= cap);
+    assert_eq!(named(c, &out), want, "k={k} capped at {q:?}");
+}
+
 #[test]
 fn cloud_queries_are_exact_at_lidar_offsets() {
     // Coordinates in the millions, neighbourhoods of centimetres: f32 alone could not tell these apart.
@@ -109,13 +121,7 @@ fn cloud_queries_are_exact_at_lidar_offsets() {
         c.ball(q, 0.06, &mut s, &mut out);
         assert_eq!(named(&c, &out), exact_ball(&xyz, &orig, q, 0.06));
         for k in [1, 10, 100] {
-            c.knn(q, k, None, &mut s, &mut out);
-            let mut want = exact_ball(&xyz, &orig, q, f64::INFINITY);
-            want.truncate(k);
-            assert_eq!(named(&c, &out), want, "k={k}");
-            c.knn(q, k, Some(0.03), &mut s, &mut out);
-            want.retain(|w| w.0 <= 0.03);
-            assert_eq!(named(&c, &out), want, "k={k} capped");
+            assert_knn_exact(&c, &xyz, &orig, q, k, 0.03);
         }
     }
 }
@@ -534,16 +540,9 @@ fn cloud_knn_is_exact_on_a_quantised_grid_full_of_ties() {
     xyz.extend_from_within(0..200);
     let orig: Vec<u64> = (0..xyz.len() as u64).rev().collect();
     let c = Cloud::new(xyz.clone(), orig.clone());
-    let (mut s, mut out) = (Vec::new(), Vec::new());
     for q in xyz.iter().step_by(37) {
         for k in [1, 5, 26, 100] {
-            c.knn(q, k, None, &mut s, &mut out);
-            let mut want = exact_ball(&xyz, &orig, q, f64::INFINITY);
-            want.truncate(k);
-            assert_eq!(named(&c, &out), want, "k={k} at {q:?}");
-            c.knn(q, k, Some(0.015), &mut s, &mut out);
-            want.retain(|w| w.0 <= 0.015);
-            assert_eq!(named(&c, &out), want, "k={k} capped at {q:?}");
+            assert_knn_exact(&c, &xyz, &orig, q, k, 0.015);
         }
     }
 }

@@ -32,7 +32,7 @@
 
 pub mod baselines;
 pub mod corrupt;
-mod linalg;
+use pointclean_spatial::linalg;
 pub mod metrics;
 pub mod plot;
 pub mod quality;

@@ -11,6 +11,7 @@
 //!   its module doc says how wide a halo makes results exact on core points).
 //! - [`SpillWriter`] / [`Spill`]: out-of-core binning into zstd-compressed per-tile files; [`Spill::load`] returns a
 //!   tile's core and halo.
+//! - [`linalg`]: the little geometry the fits need (3×3 symmetric eigendecomposition, covariance, small solves).
 //!
 //! This crate knows coordinates and original indices; it knows nothing of networks or of file attributes. Its
 //! parallel batch calls use scoped threads inside the call; long-lived workers belong to the pipeline.
@@ -30,6 +31,7 @@
 
 mod cloud;
 mod error;
+pub mod linalg;
 mod neighbours;
 mod patch;
 mod radius;

@@ -1,4 +1,5 @@
-//! The little linear algebra the baselines need: 3×3 symmetric eigendecomposition and small dense solves.
+//! Small geometry: 3×3 symmetric eigendecomposition, covariances and small dense solves (the classic baselines
+//! and the pipeline's noise estimate).
 
 /// Eigenvalues (ascending) and unit eigenvectors (as columns: `vectors[i]` belongs to `values[i]`) of a symmetric
 /// 3×3 matrix, by cyclic Jacobi rotations.

@@ -386,6 +386,30 @@ fn train_writes_a_loadable_model_and_refuses_test_shapes() {
     std::fs::write(&cfg, serde_json::to_string(&bad).unwrap()).unwrap();
     let o = run(&["train", cfg.to_str().unwrap()]);
     assert_one_line_error(&o, "dragon100k.xyz: one of the paper's test shapes");
+    // Real scans train the outlier stage beside the shapes, at their own density's radius; not the denoiser.
+    let sample = repo().join("tests/data/sample_scan.laz");
+    let mut scans = config.clone();
+    scans["stage"] = serde_json::json!("outliers");
+    scans["head"] = serde_json::json!("dense");
+    scans["scans"] = serde_json::json!([sample]);
+    scans["options"]["epochs"] = serde_json::json!(1);
+    scans["options"]["outlier_loss"] = serde_json::json!("bce");
+    scans["out"] = serde_json::json!(tmp.path().join("run-scans"));
+    std::fs::write(&cfg, serde_json::to_string(&scans).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("1 scans (radius"), "{}", stderr(&o));
+    let model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("run-scans/model.json")).unwrap()).unwrap();
+    let data = model["training"]["data"].as_array().unwrap();
+    assert!(
+        data.iter().any(|d| d.as_str().unwrap().starts_with("scan:")),
+        "{data:?}"
+    );
+    scans["stage"] = serde_json::json!("denoise");
+    std::fs::write(&cfg, serde_json::to_string(&scans).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert_one_line_error(&o, "scans train the outlier stage only");
 }
 
 #[test]
@@ -428,7 +452,7 @@ fn clean_runs_on_the_sample_with_the_default_model_and_reports() {
     assert!(o.status.success(), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(
-        err.contains("points/s") && err.contains("1000 points"),
+        err.contains("points/s") && err.contains("1000 points") && err.contains("passes per point"),
         "summary: {err}"
     );
     assert!(
@@ -440,6 +464,11 @@ fn clean_runs_on_the_sample_with_the_default_model_and_reports() {
     assert_eq!(r["points_out"], 1000, "classify mode writes every point");
     assert_eq!(r["outlier_mode"], "classify");
     assert!(r["radius"].as_f64().unwrap() > 0.0);
+    let passes = r["mean_passes"].as_f64().unwrap();
+    assert!(
+        (0.0..=r["iterations"].as_f64().unwrap()).contains(&passes),
+        "{passes} passes per point"
+    );
     let o = run(&["info", out.to_str().unwrap()]);
     assert!(o.status.success());
     assert!(String::from_utf8_lossy(&o.stdout).contains("1000"));
@@ -484,6 +513,11 @@ fn clean_refuses_bad_input_and_its_own_input_in_one_line() {
         "2 parsecs",
     ]);
     assert_one_line_error(&o, "--memory-limit");
+    for bad in ["many", "-2"] {
+        let flag = format!("--iterations={bad}");
+        let o = run(&["clean", las.to_str().unwrap(), "-o", out.to_str().unwrap(), &flag]);
+        assert_one_line_error(&o, "--iterations");
+    }
     let left: Vec<_> = std::fs::read_dir(tmp.path())
         .unwrap()
         .map(|e| e.unwrap().file_name())

@@ -41,9 +41,12 @@ pub struct CleanArgs {
     /// Write each point's outlier probability as an attribute `outlier_score` (PLY property, LAS extra bytes).
     #[arg(long)]
     pub scores: bool,
-    /// Denoising passes.
-    #[arg(long, default_value_t = 3)]
-    pub iterations: usize,
+    /// Denoising passes: `auto` (from the noise around each point, 0–5) or a count for every point (`3`, `1.5`).
+    #[arg(long, default_value = "auto")]
+    pub iterations: String,
+    /// With a count of --iterations: each pass moves points by this multiple of their displacement.
+    #[arg(long, default_value_t = 1.0)]
+    pub step: f64,
     /// Do not denoise (outliers only).
     #[arg(long)]
     pub no_denoise: bool,
@@ -77,9 +80,12 @@ pub struct CleanArgs {
     /// Outlier probability above which a point is an outlier.
     #[arg(long, default_value_t = 0.5)]
     pub threshold: f32,
-    /// Dense networks: patches per point (more is slower and smoother).
+    /// Dense denoiser: patches per point and pass (more is slower and smoother).
     #[arg(long, default_value_t = 4.0)]
     pub coverage: f64,
+    /// Dense outlier network: patches per point (more is slower and surer).
+    #[arg(long, default_value_t = 16.0)]
+    pub outlier_coverage: f64,
     /// Pass points already classified as noise (class 7 or 18) through untouched and unseen by the networks.
     #[arg(long)]
     pub skip_noise: bool,
@@ -152,7 +158,11 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     } else {
         Some(load(args, Stage::Outliers, &args.outlier_model)?)
     };
-    let denoise = if args.no_denoise || args.iterations == 0 {
+    let mut settings = Settings::new(0.0);
+    settings
+        .set_passes(&args.iterations, args.step)
+        .map_err(|e| anyhow::anyhow!("--iterations {e}"))?;
+    let denoise = if args.no_denoise || settings.iterations == 0 {
         None
     } else {
         Some(load(args, Stage::Denoise, &args.denoise_model)?)
@@ -168,11 +178,10 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     let (cancel, flag) = pointclean_pipeline::Cancel::new();
     // Ctrl-C / SIGTERM: stop at the next piece of work; temporary files and the partial output are removed.
     let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed));
-    let mut settings = Settings::new(0.0);
-    settings.iterations = args.iterations;
     settings.seed = args.seed;
     settings.threshold = args.threshold;
     settings.coverage = args.coverage;
+    settings.outlier_coverage = args.outlier_coverage;
     let options = CleanOptions {
         outliers: args.outliers.map(|o| match o {
             OutlierArg::Remove => OutlierMode::Remove,
@@ -234,13 +243,14 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         None => "not looked for".to_string(),
     };
     eprintln!(
-        "pointclean: clean: {} points in {:.1} s ({:.0} points/s): {} outliers ({mode}), {} moved, {} written; \
-         radius {:.6} ({}), {} tile(s), {} worker(s){}",
+        "pointclean: clean: {} points in {:.1} s ({:.0} points/s): {} outliers ({mode}), {} moved \
+         ({:.2} passes per point), {} written; radius {:.6} ({}), {} tile(s), {} worker(s){}",
         report.points_in,
         report.seconds.total,
         report.points_per_second,
         report.outliers,
         report.moved,
+        report.mean_passes,
         report.points_out,
         report.radius,
         report.radius_reason,

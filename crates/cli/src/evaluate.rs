@@ -334,9 +334,9 @@ pub struct BenchOptions {
     /// Add the baseline rows of an earlier run's quality.csv (same protocol; checked on the input rows).
     #[arg(long)]
     pub baselines_from: Option<PathBuf>,
-    /// Denoising passes of our networks.
-    #[arg(long, default_value_t = 3)]
-    pub iterations: usize,
+    /// Denoising passes of our networks: `auto` or a count for every point.
+    #[arg(long, default_value = "auto")]
+    pub iterations: String,
     /// Our dense networks: patches per point.
     #[arg(long, default_value_t = 4.0)]
     pub coverage: f64,
@@ -397,11 +397,13 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         None
     } else {
         let mut settings = pointclean_pipeline::Settings::new(0.05);
-        settings.iterations = o.iterations;
+        settings
+            .set_passes(&o.iterations, 1.0)
+            .map_err(|e| anyhow::anyhow!("--iterations {e}"))?;
         settings.coverage = o.coverage;
         settings.threads = o.threads;
         Some(Ours {
-            name: if o.model == "default" && o.iterations == 3 && o.coverage == 4.0 {
+            name: if o.model == "default" && o.iterations == "auto" && o.coverage == 4.0 {
                 "pointcleannet".into()
             } else {
                 format!(

@@ -20,6 +20,7 @@ mod clean;
 mod convert;
 mod evaluate;
 mod info;
+mod passes;
 mod progress;
 mod throughput;
 mod training;
@@ -136,6 +137,8 @@ enum BenchCommand {
     Quality(evaluate::BenchOptions),
     /// Points/s and peak memory of `clean` per preset on generated scans (100k, 1M, 5M points by default).
     Throughput(throughput::ThroughputOptions),
+    /// Chamfer after 0, 0.5, 1, … passes against the median noise estimate: the pass schedule's calibration.
+    Passes(passes::PassesOptions),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -228,6 +231,9 @@ fn main() -> ExitCode {
         Command::Bench {
             what: BenchCommand::Throughput(options),
         } => throughput::run(&options),
+        Command::Bench {
+            what: BenchCommand::Passes(options),
+        } => passes::run(&options),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -28,9 +28,9 @@ pub struct ThroughputOptions {
     /// Points of the scan the `paper` preset cleans (it costs ~4 GFLOP per patch).
     #[arg(long, default_value_t = 2000)]
     pub paper_points: usize,
-    /// Denoising passes.
-    #[arg(long, default_value_t = 3)]
-    pub iterations: usize,
+    /// Denoising passes: `auto` or a count for every point.
+    #[arg(long, default_value = "auto")]
+    pub iterations: String,
     /// Worker threads.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -122,7 +122,9 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
             let input = scan(&scans, n);
             let output = dir.path().join(format!("out-{preset}-{n}.las"));
             let mut settings = Settings::new(0.0);
-            settings.iterations = o.iterations;
+            settings
+                .set_passes(&o.iterations, 1.0)
+                .map_err(|e| anyhow::anyhow!("--iterations {e}"))?;
             let options = CleanOptions {
                 settings,
                 memory_limit: o.memory_limit,

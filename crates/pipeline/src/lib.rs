@@ -23,4 +23,7 @@ pub use cancel::Cancel;
 pub use error::{Error, Result};
 pub use network::Network;
 pub use run::{clean_file, peak_rss, CleanOptions, Event, OutlierMode, Report, NOISE_CLASSES, SCORE_ATTRIBUTE};
-pub use tile::{clean_cloud, clean_tile, Cleaned, Networks, Reach, Settings, TileInput, TileStats};
+pub use tile::{
+    clean_cloud, clean_tile, noise_estimate, Cleaned, Knot, Networks, PassSchedule, Reach, Settings, TileInput,
+    TileStats, NOISE_NEIGHBOURS,
+};

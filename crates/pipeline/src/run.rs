@@ -161,8 +161,10 @@ pub struct Report {
     pub tile_size: f64,
     /// Worker threads cleaning tiles.
     pub workers: usize,
-    /// Denoising passes.
+    /// Denoising passes: the most any point got.
     pub iterations: usize,
+    /// Denoising passes per written point, on average (the pass schedule gives each point its own count).
+    pub mean_passes: f64,
     /// Points loaded into tiles (core + halo) over core points.
     pub halo_overhead: f64,
     /// Patches through each network.
@@ -602,6 +604,7 @@ pub fn clean_file(
         report.halo_overhead = total.points as f64 / total.core.max(1) as f64;
         report.outlier_patches = total.outlier_patches;
         report.denoise_patches = total.denoise_patches;
+        report.mean_passes = total.core_passes / total.core.max(1) as f64;
         report.seconds.load = load_seconds;
         report.seconds.patches = total.patch_seconds;
         report.seconds.outlier_network = total.outlier_seconds;

@@ -21,6 +21,7 @@
 use std::time::Instant;
 
 use pointclean_model::Head;
+use pointclean_spatial::linalg::{covariance, solve, sym_eigen3};
 use pointclean_spatial::{Cloud, Near, PatchBatch, PatchOptions, PatchShape, SplitMix64, PADDING};
 
 use crate::error::{Error, Result};
@@ -41,12 +42,16 @@ pub struct Networks<'a> {
 pub struct Settings {
     /// Patch radius, in file units.
     pub radius: f64,
-    /// Denoising passes T (0: none).
+    /// Denoising passes T (0: none); with a [`PassSchedule`], the most any point gets.
     pub iterations: usize,
+    /// Passes per point from the noise estimated around it; `None`: every point gets all `iterations`.
+    pub schedule: Option<PassSchedule>,
     /// Outlier probability above which a point is an outlier.
     pub threshold: f32,
-    /// Dense head: the expected number of patches covering a point.
+    /// Dense head: the expected number of patches covering a point in each denoising pass.
     pub coverage: f64,
+    /// Dense head: the expected number of patches covering a point in the outlier pass.
+    pub outlier_coverage: f64,
     /// Inflation: neighbours averaged (PointCleanNet's k = 100), capped at the radius.
     pub inflation_k: usize,
     /// Global seed of the patch draws.
@@ -56,17 +61,138 @@ pub struct Settings {
 }
 
 impl Settings {
-    /// PointCleanNet's defaults at `radius`: 3 passes, threshold 0.5, k = 100, 4 patches per point.
+    /// The defaults at `radius` (`docs/MODELS.md`): PointCleanNet's outlier threshold 0.5, with 16 patches per
+    /// point for the outlier pass and 4 per denoising pass, the noise-adaptive
+    /// [`PassSchedule::calibrated`] passes (at most [`PassSchedule::max`]), PointCleanNet's inflation k = 100.
     pub fn new(radius: f64) -> Settings {
+        let schedule = PassSchedule::calibrated();
         Settings {
             radius,
-            iterations: 3,
+            iterations: schedule.max(),
+            schedule: Some(schedule),
             threshold: 0.5,
             coverage: 4.0,
+            outlier_coverage: 16.0,
             inflation_k: 100,
             seed: 0,
             threads: 1,
         }
+    }
+}
+
+/// How many denoising passes a point gets, and how far each moves it, from the noise estimated around it.
+///
+/// The estimate σ̂ of a point is the median, over its inflation neighbours j, of the RMS distance of j's
+/// [`NOISE_NEIGHBOURS`] nearest points from their least-squares plane (the square root of the smallest eigenvalue
+/// of their covariance), on the input positions. The schedule maps σ̂ / r to a pass count and a step by linear
+/// interpolation between its knots (constant beyond the ends). Each pass moves a point by `step` times its
+/// inflated displacement; a fractional count ends with a partial pass (1.5 passes: one pass, then half of the
+/// second). More and longer passes remove more of heavy noise and roughen light noise (`docs/MODELS.md`), so both
+/// follow the noise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PassSchedule {
+    /// By increasing σ̂ / r.
+    pub knots: Vec<Knot>,
+}
+
+/// One point of a [`PassSchedule`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Knot {
+    /// Noise estimate σ̂, in radii.
+    pub noise: f64,
+    /// Passes (≥ 0).
+    pub passes: f64,
+    /// Multiple of the displacement each pass applies (PointCleanNet: 1).
+    pub step: f64,
+}
+
+/// Points of the local plane fits behind the noise estimate.
+pub const NOISE_NEIGHBOURS: usize = 16;
+
+impl PassSchedule {
+    /// The same passes and step for every point.
+    pub fn constant(passes: f64, step: f64) -> PassSchedule {
+        PassSchedule {
+            knots: vec![Knot {
+                noise: 0.0,
+                passes,
+                step,
+            }],
+        }
+    }
+
+    /// The schedule calibrated for the shipped denoiser on its training and validation shapes (`docs/MODELS.md`,
+    /// `pointclean bench passes`).
+    pub fn calibrated() -> PassSchedule {
+        let knot = |noise, passes, step| Knot { noise, passes, step };
+        PassSchedule {
+            knots: vec![
+                knot(0.015, 0.0, 1.0),
+                knot(0.028, 2.0, 0.5),
+                knot(0.0445, 2.0, 1.0),
+                knot(0.0605, 3.0, 1.5),
+                knot(0.0695, 4.0, 1.5),
+                knot(0.082, 4.0, 2.5),
+            ],
+        }
+    }
+
+    /// `(passes, step)` for a point whose noise estimate is `noise` radii (no passes where it has none).
+    pub fn at(&self, noise: f64) -> (f64, f64) {
+        let k = &self.knots;
+        let clamp = |p: f64, s: f64| (p.max(0.0), s.max(0.0));
+        match (k.first(), k.last()) {
+            (Some(first), Some(last)) if noise.is_finite() => {
+                if noise <= first.noise {
+                    return clamp(first.passes, first.step);
+                }
+                for w in k.windows(2) {
+                    let (a, b) = (w[0], w[1]);
+                    if noise <= b.noise {
+                        let t = if b.noise > a.noise {
+                            (noise - a.noise) / (b.noise - a.noise)
+                        } else {
+                            1.0
+                        };
+                        return clamp(a.passes + t * (b.passes - a.passes), a.step + t * (b.step - a.step));
+                    }
+                }
+                clamp(last.passes, last.step)
+            }
+            _ => (0.0, 1.0),
+        }
+    }
+
+    /// The most passes any point gets (rounded up): what the halo must allow for.
+    pub fn max(&self) -> usize {
+        self.knots.iter().map(|k| k.passes).fold(0.0, f64::max).ceil() as usize
+    }
+}
+
+impl Settings {
+    /// Sets the passes from a `--iterations` value: `auto` (the calibrated schedule) or a count for every point,
+    /// possibly fractional (`1.5`), each pass moving points by `step` times their displacement. `Err` says what
+    /// was wrong.
+    pub fn set_passes(&mut self, value: &str, step: f64) -> std::result::Result<(), String> {
+        let v = value.trim();
+        if v.eq_ignore_ascii_case("auto") {
+            let schedule = PassSchedule::calibrated();
+            self.iterations = schedule.max();
+            self.schedule = Some(schedule);
+            return Ok(());
+        }
+        let n: f64 = v
+            .parse()
+            .map_err(|_| format!("{value}: expected auto or a number of passes"))?;
+        if !(n.is_finite() && (0.0..=100.0).contains(&n)) {
+            return Err(format!("{value}: passes must be between 0 and 100"));
+        }
+        if !(step.is_finite() && step > 0.0) {
+            return Err(format!("step {step}: must be positive"));
+        }
+        self.iterations = n.ceil() as usize;
+        self.schedule = (n.fract() != 0.0 || step != 1.0).then(|| PassSchedule::constant(n, step));
+        Ok(())
     }
 }
 
@@ -122,8 +248,10 @@ pub struct TileStats {
     pub outlier_seconds: f64,
     /// Seconds in the denoiser.
     pub denoise_seconds: f64,
-    /// Seconds building indices and inflation neighbourhoods, and inflating.
+    /// Seconds building indices and inflation neighbourhoods, estimating noise, and inflating.
     pub neighbour_seconds: f64,
+    /// Denoising passes summed over the core points (fractional passes count their fraction; outliers 0).
+    pub core_passes: f64,
 }
 
 impl TileStats {
@@ -137,6 +265,7 @@ impl TileStats {
         self.outlier_seconds += o.outlier_seconds;
         self.denoise_seconds += o.denoise_seconds;
         self.neighbour_seconds += o.neighbour_seconds;
+        self.core_passes += o.core_passes;
     }
 }
 
@@ -222,13 +351,48 @@ pub fn clean_tile(
         let t = Instant::now();
         let cloud = Cloud::new(sub_xyz.clone(), sub_orig);
         let knn_margin = (reach.passes - 1) as f64 * reach.pass * r;
-        let neighbours = inflation_neighbours(&cloud, &sub_dist, knn_margin + eps, s);
+        // The noise estimate of a point that moves reads the lists of its neighbours, up to r further out.
+        let list_margin = knn_margin + if s.schedule.is_some() { r } else { 0.0 };
+        let neighbours = inflation_neighbours(&cloud, &sub_dist, list_margin + eps, s);
+        let (passes, steps): (Vec<f64>, Vec<f64>) = match &s.schedule {
+            None => (vec![reach.passes as f64; members.len()], vec![1.0; members.len()]),
+            Some(schedule) => {
+                let noise = noise_estimates(&cloud, &neighbours, &sub_dist, list_margin + eps, knn_margin + eps, s);
+                noise
+                    .iter()
+                    .map(|&v| {
+                        let (p, step) = schedule.at(v / r);
+                        (p.min(reach.passes as f64), step)
+                    })
+                    .unzip()
+            }
+        };
         stats.neighbour_seconds += t.elapsed().as_secs_f64();
         let mut cur = sub_xyz;
         for pass in 1..=reach.passes {
             cancel.check()?;
             let m_out = (reach.passes - pass) as f64 * reach.pass * r;
-            let need: Vec<bool> = sub_dist.iter().map(|&d| d <= m_out + r + eps).collect();
+            let done = (pass - 1) as f64;
+            let moving: Vec<bool> = (0..cur.len())
+                .map(|i| sub_dist[i] <= m_out + eps && passes[i] > done)
+                .collect();
+            if !moving.contains(&true) {
+                break;
+            }
+            // The displacements a pass needs: those of the moving points' inflation neighbours (themselves
+            // included); without a schedule, everything within r of the points that move.
+            let need: Vec<bool> = if s.schedule.is_some() {
+                let mut need = vec![false; cur.len()];
+                for i in (0..cur.len()).filter(|&i| moving[i]) {
+                    need[i] = true;
+                    for &j in neighbours.of(i) {
+                        need[j as usize] = true;
+                    }
+                }
+                need
+            } else {
+                sub_dist.iter().map(|&d| d <= m_out + r + eps).collect()
+            };
             let d = predict(
                 net,
                 &cloud,
@@ -244,9 +408,10 @@ pub fn clean_tile(
             let t = Instant::now();
             // In place: a point's new position reads only the displacements, never another point's position.
             for i in 0..cur.len() {
-                if sub_dist[i] > m_out + eps {
+                if !moving[i] {
                     continue;
                 }
+                let step = (passes[i] - done).min(1.0) * steps[i];
                 let list = neighbours.of(i);
                 let mut mean = [0f64; 3];
                 for &j in list {
@@ -257,7 +422,7 @@ pub fn clean_tile(
                 let inv = 1.0 / list.len().max(1) as f64;
                 for k in 0..3 {
                     let di = d[i * 3 + k] as f64 - mean[k] * inv;
-                    cur[i][k] += di * r;
+                    cur[i][k] += di * r * step;
                 }
             }
             stats.neighbour_seconds += t.elapsed().as_secs_f64();
@@ -265,6 +430,7 @@ pub fn clean_tile(
         for (j, &i) in members.iter().enumerate() {
             if i < tile.core {
                 pos[i] = cur[j];
+                stats.core_passes += passes[j];
             }
         }
     }
@@ -331,6 +497,103 @@ fn inflation_neighbours(cloud: &Cloud, dist: &[f64], margin: f64, s: &Settings) 
         handles.into_iter().map(|h| h.join().expect("no panic")).collect()
     });
     Lists { block, parts }
+}
+
+/// The noise estimate σ̂ of every point of a whole cloud (file units, `NaN` where a point has fewer than 4
+/// neighbours within `radius`), as the [`PassSchedule`] reads it; its median over a cloud is what the schedule's
+/// calibration (`pointclean bench passes`) records.
+pub fn noise_estimate(xyz: &[[f64; 3]], radius: f64, threads: usize) -> Vec<f64> {
+    let cloud = Cloud::new(xyz.to_vec(), (0..xyz.len() as u64).collect());
+    let dist = vec![0.0; xyz.len()];
+    let mut s = Settings::new(radius);
+    s.threads = threads;
+    let lists = inflation_neighbours(&cloud, &dist, 0.0, &s);
+    noise_estimates(&cloud, &lists, &dist, 0.0, 0.0, &s)
+}
+
+/// Noise estimates σ̂ (file units; `NaN` where a point has too few neighbours) of the points within `margin` of
+/// the core, from the plane fits of the points within `fit_margin` ([`PassSchedule`] says how).
+fn noise_estimates(cloud: &Cloud, lists: &Lists, dist: &[f64], fit_margin: f64, margin: f64, s: &Settings) -> Vec<f64> {
+    let xyz = cloud.xyz();
+    let fit = par_map(dist.len(), s.threads, |j| {
+        let list = lists.of(j);
+        if dist[j] > fit_margin || list.len() < 4 {
+            return f64::NAN;
+        }
+        let near = &list[..list.len().min(NOISE_NEIGHBOURS)];
+        quadric_residual(near.iter().map(|&m| xyz[m as usize]))
+    });
+    par_map(dist.len(), s.threads, |i| {
+        if dist[i] > margin {
+            return f64::NAN;
+        }
+        let mut v: Vec<f64> = lists
+            .of(i)
+            .iter()
+            .map(|&j| fit[j as usize])
+            .filter(|v| !v.is_nan())
+            .collect();
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        let mid = (v.len() - 1) / 2;
+        *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    })
+}
+
+/// RMS residual of the least-squares height field w = a u² + b uv + c v² + d u + e v + f over `points`, in the
+/// frame of their covariance (w along the smallest eigenvector), with n − 6 degrees of freedom: noise, without
+/// the curvature a plane fit would also count. Falls back to the plane's RMS residual when the fit is singular
+/// or the points too few.
+fn quadric_residual(points: impl Iterator<Item = [f64; 3]> + Clone) -> f64 {
+    let (cov, c) = covariance(points.clone());
+    let (values, vectors) = sym_eigen3(cov);
+    let plane = values[0].max(0.0).sqrt();
+    let local: Vec<[f64; 3]> = points
+        .map(|p| {
+            let d = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+            let along = |v: &[f64; 3]| d[0] * v[0] + d[1] * v[1] + d[2] * v[2];
+            [along(&vectors[2]), along(&vectors[1]), along(&vectors[0])]
+        })
+        .collect();
+    if local.len() < 10 {
+        return plane;
+    }
+    let basis = |p: &[f64; 3]| [p[0] * p[0], p[0] * p[1], p[1] * p[1], p[0], p[1], 1.0];
+    let mut a = [[0.0; 6]; 6];
+    let mut b = [0.0; 6];
+    for p in &local {
+        let f = basis(p);
+        for i in 0..6 {
+            for j in 0..6 {
+                a[i][j] += f[i] * f[j];
+            }
+            b[i] += f[i] * p[2];
+        }
+    }
+    let Some(x) = solve(a, b) else { return plane };
+    let ssr: f64 = local
+        .iter()
+        .map(|p| {
+            let f = basis(p);
+            let w: f64 = (0..6).map(|i| f[i] * x[i]).sum();
+            (p[2] - w) * (p[2] - w)
+        })
+        .sum();
+    (ssr / (local.len() - 6) as f64).sqrt()
+}
+
+/// `f(i)` for `i` in `0..n`, on up to `threads` scoped threads in contiguous blocks.
+fn par_map(n: usize, threads: usize, f: impl Fn(usize) -> f64 + Sync) -> Vec<f64> {
+    let block = n.div_ceil(threads.clamp(1, n.max(1))).max(1);
+    let f = &f;
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..n)
+            .step_by(block)
+            .map(|start| scope.spawn(move || (start..(start + block).min(n)).map(f).collect::<Vec<f64>>()))
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().expect("no panic")).collect()
+    })
 }
 
 /// Is the point with original index `original` a patch centre of `pass` (probability `fraction`)?
@@ -407,19 +670,36 @@ fn predict(
                     }
                 }
             }
+            // A dense patch holding no point whose prediction is needed is not worth a forward pass: compact
+            // the batch to the patches that are (the others' rows would be thrown away).
+            let rows = net.rows();
+            let mut kept = Vec::with_capacity(chunk.len());
+            for p in 0..chunk.len() {
+                let members = &batch.members[p * np..(p + 1) * np];
+                if own || rows == 1 || members.iter().any(|&m| m != PADDING && need[m as usize]) {
+                    let q = kept.len();
+                    if q != p {
+                        batch.members.copy_within(p * np..(p + 1) * np, q * np);
+                        batch.xyz.copy_within(p * np * 3..(p + 1) * np * 3, q * np * 3);
+                    }
+                    kept.push(chunk[p]);
+                }
+            }
             stats.patch_seconds += t.elapsed().as_secs_f64();
+            if kept.is_empty() {
+                continue;
+            }
             let t = Instant::now();
-            let y = net.predict(&batch.xyz, chunk.len(), s.threads);
+            let y = net.predict(&batch.xyz[..kept.len() * np * 3], kept.len(), s.threads);
             let secs = t.elapsed().as_secs_f64();
             if net.stage() == pointclean_model::Stage::Outliers {
                 stats.outlier_seconds += secs;
-                stats.outlier_patches += chunk.len();
+                stats.outlier_patches += kept.len();
             } else {
                 stats.denoise_seconds += secs;
-                stats.denoise_patches += chunk.len();
+                stats.denoise_patches += kept.len();
             }
-            let rows = net.rows();
-            for (p, &c) in chunk.iter().enumerate() {
+            for (p, &c) in kept.iter().enumerate() {
                 if rows == 1 || own {
                     let row = if rows == 1 {
                         0
@@ -459,7 +739,11 @@ fn predict(
             run(&centers, false, &mut sum, &mut count, stats, &mut batch)?;
         }
         Head::Dense => {
-            let fraction = (s.coverage / np as f64).min(1.0);
+            let coverage = match net.stage() {
+                pointclean_model::Stage::Outliers => s.outlier_coverage,
+                pointclean_model::Stage::Denoise => s.coverage,
+            };
+            let fraction = (coverage / np as f64).min(1.0);
             let centers = by_original(
                 (0..n as u32)
                     .filter(|&i| {

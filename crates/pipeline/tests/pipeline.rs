@@ -9,7 +9,10 @@ use std::path::{Path, PathBuf};
 
 use pointclean_io::{read_all, Attributes, PointChunk, SourceInfo};
 use pointclean_model::{Config, Head, Stage};
-use pointclean_pipeline::{clean_file, CleanOptions, Error, Event, Network, Networks, OutlierMode, Settings};
+use pointclean_pipeline::{
+    clean_file, noise_estimate, CleanOptions, Error, Event, Knot, Network, Networks, OutlierMode, PassSchedule,
+    Settings,
+};
 use pointclean_spatial::RadiusPolicy;
 
 fn tiny(stage: Stage, seed: u64) -> Network {
@@ -91,13 +94,30 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
     let mut s = column(&pi, &pa, "outlier_score");
     s.sort_by(f64::total_cmp);
     let threshold = s[s.len() / 2] as f32;
+    // A pass schedule around the scan's median noise estimate, so that points get anything from 0 to 3 passes,
+    // partial ones included, with steps from 1 to 1.5.
+    let (_, input_points) = read_all(&input).unwrap();
+    let m = noise_estimate(&input_points.xyz, 1.5, 2);
+    let mut m: Vec<f64> = m.into_iter().filter(|v| !v.is_nan()).collect();
+    let mid = m.len() / 2;
+    let median = *m.select_nth_unstable_by(mid, f64::total_cmp).1 / 1.5;
+    let knot = |noise, passes, step| Knot { noise, passes, step };
+    let schedule = PassSchedule {
+        knots: vec![knot(0.5 * median, 0.0, 1.0), knot(1.5 * median, 3.0, 1.5)],
+    };
     let options = |threads, tile_size, memory_limit| {
         let mut o = options(threads, tile_size, memory_limit);
         o.settings.threshold = threshold;
+        o.settings.schedule = Some(schedule.clone());
         o
     };
     let (whole, (info, a)) = run("whole.ply", options(1, None, 8 << 30));
     assert_eq!(whole.tiles, 1);
+    assert!(
+        whole.mean_passes > 0.3 && whole.mean_passes < 2.7,
+        "{} passes per point: the schedule must vary",
+        whole.mean_passes
+    );
     let diag = 316.0;
     let outliers = column(&info, &a, "classification")
         .iter()

@@ -1,0 +1,141 @@
+//! `pointclean bench passes`: the measurements behind the noise-adaptive pass schedule.
+//!
+//! For each shape (normalised to a unit diagonal) and noise level: the median noise estimate σ̂ / r the schedule
+//! reads, and the Chamfer measure after denoising with the same count of passes for every point, for each count
+//! asked, and with the schedule itself (`auto`). The best count per level against the median σ̂ / r is what
+//! [`pointclean_pipeline::PassSchedule::calibrated`] interpolates. The paper's test shapes are refused: the
+//! schedule is chosen on training and validation shapes only.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use pointclean_eval::corrupt::{add_gaussian_noise, noise_sigma};
+use pointclean_eval::metrics::cloud_distances;
+use pointclean_eval::quality::load_shape;
+use pointclean_model::Stage;
+use pointclean_pipeline::{clean_cloud, models, noise_estimate, Networks, Settings};
+
+/// Flags of `pointclean bench passes`.
+#[derive(Debug, clap::Args)]
+pub struct PassesOptions {
+    /// Shapes (training or validation shapes; the paper's test shapes are refused).
+    #[arg(long, num_args = 1.., required = true)]
+    pub shapes: Vec<PathBuf>,
+    /// Noise levels, fractions of the diagonal.
+    #[arg(long, num_args = 1.., default_values_t = [0.0, 0.0025, 0.005, 0.01, 0.015, 0.025])]
+    pub levels: Vec<f64>,
+    /// Pass counts to try on every point (fractions allowed).
+    #[arg(long, num_args = 1.., default_values_t = [0.0, 0.5, 1.0, 2.0, 3.0, 4.0])]
+    pub passes: Vec<f64>,
+    /// Steps (multiples of the displacement per pass) to try with each count.
+    #[arg(long, num_args = 1.., default_values_t = [1.0, 1.5, 2.0, 2.5])]
+    pub steps: Vec<f64>,
+    /// Denoiser: `default` (embedded) or a model directory, or a `.json` network file.
+    #[arg(long, default_value = "default")]
+    pub model: String,
+    /// Patch radius, a fraction of the (unit) diagonal.
+    #[arg(long, default_value_t = 0.05)]
+    pub radius: f64,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Threads.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// CSV of every measurement.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+pub fn run(o: &PassesOptions) -> Result<()> {
+    for s in &o.shapes {
+        if crate::training::is_test_shape(s) {
+            bail!(
+                "{}: one of the paper's test shapes; calibrate on training or validation shapes",
+                s.display()
+            );
+        }
+    }
+    let net = if o.model.ends_with(".json") {
+        models::network_from_file(std::path::Path::new(&o.model), Stage::Denoise)?
+    } else {
+        models::network(&o.model, Stage::Denoise)?
+    };
+    let networks = Networks {
+        outliers: None,
+        denoise: Some(&net),
+    };
+    let grid: Vec<(f64, f64)> = o
+        .passes
+        .iter()
+        .flat_map(|&p| o.steps.iter().map(move |&s| (p, s)))
+        .filter(|&(p, s)| p > 0.0 || s == o.steps[0])
+        .collect();
+    let mut csv = String::from("shape,level,noise_median,noise_p99,passes,step,mean_passes,chamfer\n");
+    let heads: Vec<String> = grid.iter().map(|(p, s)| format!("{p} × {s}")).collect();
+    println!(
+        "| shape | level % | median (99th pct) σ̂/r | input | {} | auto (mean passes) |",
+        heads.join(" | ")
+    );
+    println!("|---|---:|---:|---:|{}---:|", "---:|".repeat(grid.len()));
+    for (si, path) in o.shapes.iter().enumerate() {
+        let clean = load_shape(path, None).with_context(|| format!("{}", path.display()))?;
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        for (li, &level) in o.levels.iter().enumerate() {
+            let mut noisy = clean.clone();
+            add_gaussian_noise(
+                &mut noisy,
+                noise_sigma(level, 1.0),
+                o.seed ^ ((si as u64) << 32) ^ li as u64,
+            );
+            let mut est: Vec<f64> = noise_estimate(&noisy, o.radius, o.threads)
+                .into_iter()
+                .filter(|v| !v.is_nan())
+                .map(|v| v / o.radius)
+                .collect();
+            est.sort_by(f64::total_cmp);
+            let quantile = |q: f64| {
+                est.get(((est.len() as f64 - 1.0) * q).round() as usize)
+                    .copied()
+                    .unwrap_or(f64::NAN)
+            };
+            let (median, p99) = (quantile(0.5), quantile(0.99));
+            let chamfer = |xyz: &[[f64; 3]]| cloud_distances(xyz, &clean, None, o.threads).chamfer * 1e4;
+            let mut line = format!(
+                "| {name} | {} | {median:.4} ({p99:.4}) | {:.4} |",
+                level * 100.0,
+                chamfer(&noisy)
+            );
+            let mut run = |label: &str, step: f64, settings: Settings| -> Result<()> {
+                let (out, stats) = clean_cloud(&noisy, &networks, &settings)?;
+                let c = chamfer(&out.xyz);
+                let mean = stats.core_passes / noisy.len().max(1) as f64;
+                writeln!(csv, "{name},{level},{median},{p99},{label},{step},{mean},{c}").unwrap();
+                if label == "auto" {
+                    write!(line, " {c:.4} ({mean:.2}) |").unwrap();
+                } else {
+                    write!(line, " {c:.4} |").unwrap();
+                }
+                Ok(())
+            };
+            for &(p, step) in &grid {
+                let mut s = Settings::new(o.radius);
+                s.threads = o.threads;
+                s.set_passes(&p.to_string(), step).map_err(anyhow::Error::msg)?;
+                run(&p.to_string(), step, s)?;
+            }
+            let mut s = Settings::new(o.radius);
+            s.threads = o.threads;
+            run("auto", f64::NAN, s)?;
+            println!("{line}");
+            if let Some(out) = &o.out {
+                std::fs::write(out, &csv).with_context(|| format!("{}", out.display()))?;
+            }
+        }
+    }
+    Ok(())
+}

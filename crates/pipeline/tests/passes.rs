@@ -1,0 +1,103 @@
+//! The noise-adaptive pass schedule: the estimate follows the noise, clean input is left exactly where it is (and
+//! costs no denoiser work), noisy input moves, and `--iterations` values parse.
+
+use pointclean_model::{Config, Head, Stage};
+use pointclean_pipeline::{clean_cloud, noise_estimate, Knot, Network, Networks, PassSchedule, Settings};
+use pointclean_spatial::SplitMix64;
+
+/// A 120 × 120 grid, spacing 1, on the plane z = 0, with Gaussian noise of σ along z.
+fn plane(sigma: f64, seed: u64) -> Vec<[f64; 3]> {
+    let mut rng = SplitMix64::new(seed);
+    let mut gauss = move || {
+        let (u, v) = (rng.uniform().max(1e-300), rng.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    (0..120 * 120)
+        .map(|i| [(i % 120) as f64, (i / 120) as f64, sigma * gauss()])
+        .collect()
+}
+
+/// About 640 grid points in a ball, the training density.
+const RADIUS: f64 = 14.3;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| !x.is_nan());
+    let mid = (v.len() - 1) / 2;
+    *v.select_nth_unstable_by(mid, f64::total_cmp).1
+}
+
+#[test]
+fn the_schedule_interpolates_between_knots_and_holds_past_the_ends() {
+    let knot = |noise, passes, step| Knot { noise, passes, step };
+    let s = PassSchedule {
+        knots: vec![knot(1.0, 0.0, 1.0), knot(3.0, 2.0, 1.0), knot(5.0, 4.0, 2.0)],
+    };
+    assert_eq!(s.at(0.0), (0.0, 1.0));
+    assert_eq!(s.at(2.0), (1.0, 1.0));
+    assert_eq!(s.at(4.0), (3.0, 1.5));
+    assert_eq!(s.at(50.0), (4.0, 2.0));
+    assert_eq!(s.at(f64::NAN), (0.0, 1.0), "no estimate, no passes");
+    assert_eq!(s.max(), 4);
+    assert_eq!(PassSchedule::constant(1.5, 2.0).at(0.3), (1.5, 2.0));
+    assert_eq!(PassSchedule::constant(1.5, 2.0).max(), 2);
+}
+
+#[test]
+fn the_noise_estimate_follows_the_noise_of_a_plane() {
+    let flat = median(noise_estimate(&plane(0.0, 1), RADIUS, 2));
+    assert!(flat < 1e-6, "a flat grid: {flat}");
+    let mut last = flat;
+    for sigma in [0.1, 0.3, 0.6] {
+        let est = median(noise_estimate(&plane(sigma, 2), RADIUS, 2));
+        assert!(est > 0.6 * sigma && est < 1.1 * sigma, "σ {sigma}: estimate {est}");
+        assert!(est > last, "grows with the noise");
+        last = est;
+    }
+}
+
+#[test]
+fn clean_input_stays_exactly_where_it_is_and_noisy_input_moves() {
+    let net = Network::untrained(&Config::tiny(Stage::Denoise, Head::Dense), 3).unwrap();
+    let networks = Networks {
+        outliers: None,
+        denoise: Some(&net),
+    };
+    let settings = Settings::new(RADIUS);
+    assert!(settings.schedule.is_some(), "the default adapts the passes");
+    let clean = plane(0.0, 1);
+    let (out, stats) = clean_cloud(&clean, &networks, &settings).unwrap();
+    assert_eq!(out.xyz, clean, "not one coordinate changed");
+    assert_eq!(stats.core_passes, 0.0);
+    assert_eq!(stats.denoise_patches, 0, "no denoiser work on clean input");
+    // Noise of a tenth of the radius: the schedule gives passes, so points move (the untrained network's
+    // displacements are not meant to help).
+    let noisy = plane(0.1 * RADIUS, 4);
+    let (out, stats) = clean_cloud(&noisy, &networks, &settings).unwrap();
+    assert!(stats.core_passes > noisy.len() as f64, "{} passes", stats.core_passes);
+    assert!(stats.denoise_patches > 0);
+    let moved = out.xyz.iter().zip(&noisy).filter(|(a, b)| a != b).count();
+    assert!(moved > noisy.len() * 9 / 10, "{moved} moved");
+}
+
+#[test]
+fn iterations_values_parse() {
+    let mut s = Settings::new(1.0);
+    s.set_passes("3", 1.0).unwrap();
+    assert_eq!(
+        (s.iterations, s.schedule.is_none()),
+        (3, true),
+        "a count: PointCleanNet's fixed passes"
+    );
+    s.set_passes("1.5", 1.0).unwrap();
+    assert_eq!(s.iterations, 2);
+    assert_eq!(s.schedule, Some(PassSchedule::constant(1.5, 1.0)));
+    s.set_passes("2", 1.5).unwrap();
+    assert_eq!(s.schedule, Some(PassSchedule::constant(2.0, 1.5)));
+    s.set_passes("AUTO", 1.0).unwrap();
+    assert_eq!(s.schedule, Some(PassSchedule::calibrated()));
+    assert_eq!(s.iterations, PassSchedule::calibrated().max());
+    for bad in ["", "x", "-1", "inf", "1e9"] {
+        assert!(s.set_passes(bad, 1.0).is_err(), "{bad:?}");
+    }
+    assert!(s.set_passes("2", 0.0).is_err(), "step 0");
+}

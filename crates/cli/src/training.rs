@@ -39,6 +39,14 @@ struct TrainConfig {
     /// The user's own noisy/clean or noisy/labels pairs (used as they are, normalised to a unit diagonal).
     #[serde(default)]
     pairs: Vec<Pair>,
+    /// Real scans for the outlier stage (LAS/LAZ/PLY), beside the shapes: their points are inliers except those
+    /// already classified noise (7 or 18), with outliers added at `scan_outlier_fractions`; their patch radius comes
+    /// from the density, as `clean --radius auto` chooses it.
+    #[serde(default)]
+    scans: Vec<PathBuf>,
+    /// Fractions of a scan's points replaced by outliers, drawn per (epoch, scan).
+    #[serde(default = "default_scan_fractions")]
+    scan_outlier_fractions: Vec<f64>,
     /// Points sampled from each mesh.
     #[serde(default = "default_mesh_points")]
     mesh_points: usize,
@@ -83,6 +91,9 @@ fn default_levels() -> Vec<f64> {
 fn default_fractions() -> Vec<f64> {
     vec![0.1, 0.3, 0.5, 0.7, 0.9]
 }
+fn default_scan_fractions() -> Vec<f64> {
+    vec![0.02, 0.1, 0.3]
+}
 fn default_radius() -> f64 {
     0.05
 }
@@ -112,7 +123,7 @@ fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-fn is_test_shape(p: &Path) -> bool {
+pub(crate) fn is_test_shape(p: &Path) -> bool {
     let stem = p
         .file_stem()
         .map(|s| s.to_string_lossy().to_string())
@@ -184,6 +195,88 @@ impl ExampleSource for Generated {
             clean: Some(clean.clone()),
             labels,
             radius: self.radius,
+        }
+    }
+}
+
+/// A real scan for the outlier stage: unit diagonal, its own noise labels, its density's radius.
+struct Scan {
+    points: Vec<[f64; 3]>,
+    noise: Vec<bool>,
+    radius: f64,
+}
+
+/// Loads a scan: points normalised to a unit diagonal, class 7 / 18 as outliers, the `auto` radius for a network
+/// of `patch_points` points.
+fn load_scan(path: &Path, patch_points: usize, seed: u64) -> Result<Scan> {
+    let (info, all) = pointclean_io::read_all(path)?;
+    let class = info.schema.find("classification");
+    let noise: Vec<bool> = match (&all.attributes, class) {
+        (pointclean_io::Attributes::Columns(c), Some(i)) => c[i].iter().map(|&v| v == 7.0 || v == 18.0).collect(),
+        _ => vec![false; all.xyz.len()],
+    };
+    let mut points = all.xyz;
+    Normalisation::of(&points).apply(&mut points);
+    let ball = pointclean_pipeline::run::AUTO_BALL_PATCHES * patch_points;
+    let radius = pointclean_spatial::auto_radius(&points, 1.0, ball, seed)
+        .with_context(|| format!("{}: too few points ({}) for a radius", path.display(), points.len()))?;
+    Ok(Scan { points, noise, radius })
+}
+
+/// Real scans with outliers added on the fly.
+struct Scans {
+    scans: Vec<Scan>,
+    fractions: Vec<f64>,
+    uniform: bool,
+    seed: u64,
+}
+
+impl ExampleSource for Scans {
+    fn len(&self) -> usize {
+        self.scans.len()
+    }
+
+    fn example(&self, epoch: usize, i: usize) -> Example {
+        let mut r = SplitMix64::new(self.seed ^ 0x5CA5 ^ ((epoch as u64) << 24) ^ (i as u64).wrapping_mul(0x2545_F491));
+        let scan = &self.scans[i];
+        let fraction = self.fractions[r.below(self.fractions.len() as u64) as usize];
+        let kind = if self.uniform && r.uniform() < 0.5 {
+            OutlierKind::Uniform
+        } else {
+            OutlierKind::Gaussian
+        };
+        let mut noisy = scan.points.clone();
+        // Added outliers stay a fifth of a radius off the scan: nearer, nothing tells them from its points.
+        let added = corrupt::replace_with_outliers(
+            &mut noisy,
+            &scan.points,
+            fraction,
+            kind,
+            0.2 * scan.radius,
+            r.next_u64(),
+        );
+        let labels = added.iter().zip(&scan.noise).map(|(&a, &n)| a || n).collect();
+        Example {
+            noisy,
+            clean: None,
+            labels: Some(labels),
+            radius: scan.radius,
+        }
+    }
+}
+
+/// Two sources, one after the other.
+struct Chain(Box<dyn ExampleSource>, Box<dyn ExampleSource>);
+
+impl ExampleSource for Chain {
+    fn len(&self) -> usize {
+        self.0.len() + self.1.len()
+    }
+    fn example(&self, epoch: usize, i: usize) -> Example {
+        if i < self.0.len() {
+            self.0.example(epoch, i)
+        } else {
+            self.1.example(epoch, i - self.0.len())
         }
     }
 }
@@ -292,6 +385,16 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
     }
     let shapes = expand(&tc.shapes)?;
     let validation = expand(&tc.validation)?;
+    let scans = expand(&tc.scans)?;
+    if !scans.is_empty() && !tc.pairs.is_empty() {
+        bail!("{}: scans go with shapes, not with pairs", config_path.display());
+    }
+    if !scans.is_empty() && tc.stage != Stage::Outliers {
+        bail!(
+            "{}: scans train the outlier stage only (they have no clean twin)",
+            config_path.display()
+        );
+    }
     if !tc.allow_test_shapes {
         if let Some(bad) = shapes.iter().chain(&validation).find(|p| is_test_shape(p)) {
             bail!("{}: one of the paper's test shapes; quality figures are reported on these, so they are never trained on", bad.display());
@@ -351,16 +454,42 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
             validation.len(),
             tc.validation_draws.max(1)
         );
-        (
-            Box::new(gen(load_all(&shapes)?, 0)),
-            Box::new(gen(validation_set()?, 0xBEEF)),
-        )
+        let generated: Box<dyn ExampleSource> = Box::new(gen(load_all(&shapes)?, 0));
+        let training: Box<dyn ExampleSource> = if scans.is_empty() {
+            generated
+        } else {
+            let loaded = scans
+                .iter()
+                .enumerate()
+                .map(|(i, p)| load_scan(p, config.points, options.seed ^ i as u64))
+                .collect::<Result<Vec<_>>>()?;
+            eprintln!(
+                "pointclean: train: {} scans (radius {} of the diagonal)",
+                loaded.len(),
+                loaded
+                    .iter()
+                    .map(|s| format!("{:.4}", s.radius))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            Box::new(Chain(
+                generated,
+                Box::new(Scans {
+                    scans: loaded,
+                    fractions: tc.scan_outlier_fractions.clone(),
+                    uniform: tc.uniform_outliers,
+                    seed: options.seed,
+                }),
+            ))
+        };
+        (training, Box::new(gen(validation_set()?, 0xBEEF)))
     };
     let info = TrainingInfo {
         data: shapes
             .iter()
             .map(|p| p.display().to_string())
             .chain(tc.pairs.iter().map(|p| p.noisy.display().to_string()))
+            .chain(scans.iter().map(|p| format!("scan:{}", p.display())))
             .collect(),
         validation: validation.iter().map(|p| p.display().to_string()).collect(),
         radius: format!("relative:{}", tc.radius),

@@ -161,7 +161,7 @@ pub struct Report {
     pub tile_size: f64,
     /// Worker threads cleaning tiles.
     pub workers: usize,
-    /// Denoising passes: the most any point got.
+    /// Denoising passes: the most a point can get (the halo allows for them).
     pub iterations: usize,
     /// Denoising passes per written point, on average (the pass schedule gives each point its own count).
     pub mean_passes: f64,

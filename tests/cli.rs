@@ -413,6 +413,51 @@ fn train_writes_a_loadable_model_and_refuses_test_shapes() {
 }
 
 #[test]
+fn bench_passes_measures_each_count_and_refuses_test_shapes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let shape = tmp.path().join("ball.xyz");
+    write_sphere(&shape, 3000);
+    let csv = tmp.path().join("passes.csv");
+    let o = run(&[
+        "bench",
+        "passes",
+        "--shapes",
+        shape.to_str().unwrap(),
+        "--levels",
+        "0",
+        "0.01",
+        "--passes",
+        "0",
+        "1",
+        "--steps",
+        "1",
+        "2",
+        "--radius",
+        "0.2",
+        "--threads",
+        "1",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    // Per level: 0 passes once, 1 × 1, 1 × 2, and the schedule.
+    assert_eq!(rows.len(), 2 * 4, "{text}");
+    let chamfer = |r: &str| r.rsplit(',').next().unwrap().parse::<f64>().unwrap();
+    assert_eq!(chamfer(rows[0]), 0.0, "a clean cloud left alone: {}", rows[0]);
+    assert!(
+        rows[4].contains(",0,1,") && chamfer(rows[4]) > 0.0,
+        "noise is measured: {}",
+        rows[4]
+    );
+    let dragon = tmp.path().join("dragon100k.xyz");
+    std::fs::copy(&shape, &dragon).unwrap();
+    let o = run(&["bench", "passes", "--shapes", dragon.to_str().unwrap()]);
+    assert_one_line_error(&o, "one of the paper's test shapes");
+}
+
+#[test]
 fn a_closed_stdout_ends_the_run_quietly() {
     // `pointclean convert scan.las - | head -1`: the reader leaves early; no panic, no error line, status 0.
     use std::io::{BufRead, BufReader};

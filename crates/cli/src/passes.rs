@@ -2,7 +2,7 @@
 //!
 //! For each shape (normalised to a unit diagonal) and noise level: the median noise estimate σ̂ / r the schedule
 //! reads, and the Chamfer measure after denoising with the same count of passes for every point, for each count
-//! asked, and with the schedule itself (`auto`). The best count per level against the median σ̂ / r is what
+//! asked, and with the schedule itself (`auto`). The best (passes, step) per level against the median σ̂ / r is what
 //! [`pointclean_pipeline::PassSchedule::calibrated`] interpolates. The paper's test shapes are refused: the
 //! schedule is chosen on training and validation shapes only.
 

@@ -82,9 +82,9 @@ impl Settings {
 
 /// How many denoising passes a point gets, and how far each moves it, from the noise estimated around it.
 ///
-/// The estimate σ̂ of a point is the median, over its inflation neighbours j, of the RMS distance of j's
-/// [`NOISE_NEIGHBOURS`] nearest points from their least-squares plane (the square root of the smallest eigenvalue
-/// of their covariance), on the input positions. The schedule maps σ̂ / r to a pass count and a step by linear
+/// The estimate σ̂ of a point is the median, over its inflation neighbours j, of the RMS residual of the
+/// least-squares quadric height field through j's [`NOISE_NEIGHBOURS`] nearest points (in their covariance
+/// frame, n − 6 degrees of freedom: a plane fit would count curvature as noise), on the input positions. The schedule maps σ̂ / r to a pass count and a step by linear
 /// interpolation between its knots (constant beyond the ends). Each pass moves a point by `step` times its
 /// inflated displacement; a fractional count ends with a partial pass (1.5 passes: one pass, then half of the
 /// second). More and longer passes remove more of heavy noise and roughen light noise (`docs/MODELS.md`), so both
@@ -106,7 +106,7 @@ pub struct Knot {
     pub step: f64,
 }
 
-/// Points of the local plane fits behind the noise estimate.
+/// Points of the local quadric fits behind the noise estimate.
 pub const NOISE_NEIGHBOURS: usize = 16;
 
 impl PassSchedule {
@@ -512,7 +512,7 @@ pub fn noise_estimate(xyz: &[[f64; 3]], radius: f64, threads: usize) -> Vec<f64>
 }
 
 /// Noise estimates σ̂ (file units; `NaN` where a point has too few neighbours) of the points within `margin` of
-/// the core, from the plane fits of the points within `fit_margin` ([`PassSchedule`] says how).
+/// the core, from the quadric fits of the points within `fit_margin` ([`PassSchedule`] says how).
 fn noise_estimates(cloud: &Cloud, lists: &Lists, dist: &[f64], fit_margin: f64, margin: f64, s: &Settings) -> Vec<f64> {
     let xyz = cloud.xyz();
     let fit = par_map(dist.len(), s.threads, |j| {

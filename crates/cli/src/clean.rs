@@ -97,6 +97,13 @@ pub struct CleanArgs {
     pub scratch: Option<PathBuf>,
 }
 
+/// Applies an `--iterations` value (`auto` or a count) with `--step`.
+pub fn set_iterations(settings: &mut Settings, value: &str, step: f64) -> Result<()> {
+    settings
+        .set_passes(value, step)
+        .map_err(|e| anyhow::anyhow!("--iterations {e}"))
+}
+
 /// Parses `auto`, `5%`, `0.5`.
 pub fn parse_radius(s: &str) -> Result<RadiusPolicy> {
     let s = s.trim();
@@ -159,9 +166,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         Some(load(args, Stage::Outliers, &args.outlier_model)?)
     };
     let mut settings = Settings::new(0.0);
-    settings
-        .set_passes(&args.iterations, args.step)
-        .map_err(|e| anyhow::anyhow!("--iterations {e}"))?;
+    set_iterations(&mut settings, &args.iterations, args.step)?;
     let denoise = if args.no_denoise || settings.iterations == 0 {
         None
     } else {

@@ -397,9 +397,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         None
     } else {
         let mut settings = pointclean_pipeline::Settings::new(0.05);
-        settings
-            .set_passes(&o.iterations, 1.0)
-            .map_err(|e| anyhow::anyhow!("--iterations {e}"))?;
+        crate::clean::set_iterations(&mut settings, &o.iterations, 1.0)?;
         settings.coverage = o.coverage;
         settings.threads = o.threads;
         Some(Ours {

@@ -122,15 +122,17 @@ pub fn run(o: &PassesOptions) -> Result<()> {
                 }
                 Ok(())
             };
-            for &(p, step) in &grid {
+            let defaults = || {
                 let mut s = Settings::new(o.radius);
                 s.threads = o.threads;
-                s.set_passes(&p.to_string(), step).map_err(anyhow::Error::msg)?;
+                s
+            };
+            for &(p, step) in &grid {
+                let mut s = defaults();
+                crate::clean::set_iterations(&mut s, &p.to_string(), step)?;
                 run(&p.to_string(), step, s)?;
             }
-            let mut s = Settings::new(o.radius);
-            s.threads = o.threads;
-            run("auto", f64::NAN, s)?;
+            run("auto", f64::NAN, defaults())?;
             println!("{line}");
             if let Some(out) = &o.out {
                 std::fs::write(out, &csv).with_context(|| format!("{}", out.display()))?;

@@ -122,9 +122,7 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
             let input = scan(&scans, n);
             let output = dir.path().join(format!("out-{preset}-{n}.las"));
             let mut settings = Settings::new(0.0);
-            settings
-                .set_passes(&o.iterations, 1.0)
-                .map_err(|e| anyhow::anyhow!("--iterations {e}"))?;
+            crate::clean::set_iterations(&mut settings, &o.iterations, 1.0)?;
             let options = CleanOptions {
                 settings,
                 memory_limit: o.memory_limit,

@@ -158,6 +158,22 @@ fn load(path: &Path, mesh_points: usize, max_points: Option<usize>, seed: u64) -
     Ok(pts)
 }
 
+/// The random draws of example `i` in `epoch`.
+fn example_rng(seed: u64, epoch: usize, i: usize) -> SplitMix64 {
+    SplitMix64::new(seed ^ ((epoch as u64) << 24) ^ (i as u64).wrapping_mul(0x2545_F491))
+}
+
+/// An outlier set: a fraction of `fractions`, and the kind (uniform half of the time when `uniform`).
+fn draw_outliers(r: &mut SplitMix64, fractions: &[f64], uniform: bool) -> (f64, OutlierKind) {
+    let fraction = fractions[r.below(fractions.len() as u64) as usize];
+    let kind = if uniform && r.uniform() < 0.5 {
+        OutlierKind::Uniform
+    } else {
+        OutlierKind::Gaussian
+    };
+    (fraction, kind)
+}
+
 /// Clean shapes corrupted on the fly: each (epoch, shape) draws a noise level (and, for outliers, a fraction).
 struct Generated {
     shapes: Vec<Vec<[f64; 3]>>,
@@ -175,19 +191,14 @@ impl ExampleSource for Generated {
     }
 
     fn example(&self, epoch: usize, i: usize) -> Example {
-        let mut r = SplitMix64::new(self.seed ^ ((epoch as u64) << 24) ^ (i as u64).wrapping_mul(0x2545_F491));
+        let mut r = example_rng(self.seed, epoch, i);
         let clean = &self.shapes[i];
         let level = self.levels[r.below(self.levels.len() as u64) as usize];
         let sigma = corrupt::noise_sigma(level, 1.0);
         let mut noisy = clean.clone();
         corrupt::add_gaussian_noise(&mut noisy, sigma, r.next_u64());
         let labels = (self.stage == Stage::Outliers).then(|| {
-            let fraction = self.fractions[r.below(self.fractions.len() as u64) as usize];
-            let kind = if self.uniform && r.uniform() < 0.5 {
-                OutlierKind::Uniform
-            } else {
-                OutlierKind::Gaussian
-            };
+            let (fraction, kind) = draw_outliers(&mut r, &self.fractions, self.uniform);
             corrupt::replace_with_outliers(&mut noisy, clean, fraction, kind, sigma, r.next_u64())
         });
         Example {
@@ -212,7 +223,10 @@ fn load_scan(path: &Path, patch_points: usize, seed: u64) -> Result<Scan> {
     let (info, all) = pointclean_io::read_all(path)?;
     let class = info.schema.find("classification");
     let noise: Vec<bool> = match (&all.attributes, class) {
-        (pointclean_io::Attributes::Columns(c), Some(i)) => c[i].iter().map(|&v| v == 7.0 || v == 18.0).collect(),
+        (pointclean_io::Attributes::Columns(c), Some(i)) => c[i]
+            .iter()
+            .map(|&v| pointclean_pipeline::NOISE_CLASSES.iter().any(|&k| v == k as f64))
+            .collect(),
         _ => vec![false; all.xyz.len()],
     };
     let mut points = all.xyz;
@@ -237,14 +251,9 @@ impl ExampleSource for Scans {
     }
 
     fn example(&self, epoch: usize, i: usize) -> Example {
-        let mut r = SplitMix64::new(self.seed ^ 0x5CA5 ^ ((epoch as u64) << 24) ^ (i as u64).wrapping_mul(0x2545_F491));
+        let mut r = example_rng(self.seed ^ 0x5CA5, epoch, i);
         let scan = &self.scans[i];
-        let fraction = self.fractions[r.below(self.fractions.len() as u64) as usize];
-        let kind = if self.uniform && r.uniform() < 0.5 {
-            OutlierKind::Uniform
-        } else {
-            OutlierKind::Gaussian
-        };
+        let (fraction, kind) = draw_outliers(&mut r, &self.fractions, self.uniform);
         let mut noisy = scan.points.clone();
         // Added outliers stay a fifth of a radius off the scan: nearer, nothing tells them from its points.
         let added = corrupt::replace_with_outliers(

@@ -549,20 +549,23 @@ fn quadric_residual(points: impl Iterator<Item = [f64; 3]> + Clone) -> f64 {
     let (cov, c) = covariance(points.clone());
     let (values, vectors) = sym_eigen3(cov);
     let plane = values[0].max(0.0).sqrt();
-    let local: Vec<[f64; 3]> = points
-        .map(|p| {
-            let d = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
-            let along = |v: &[f64; 3]| d[0] * v[0] + d[1] * v[1] + d[2] * v[2];
-            [along(&vectors[2]), along(&vectors[1]), along(&vectors[0])]
-        })
-        .collect();
+    // On the stack: this runs once per point of a tile.
+    let mut buf = [[0.0; 3]; NOISE_NEIGHBOURS];
+    let mut n = 0;
+    for p in points.take(NOISE_NEIGHBOURS) {
+        let d = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+        let along = |v: &[f64; 3]| d[0] * v[0] + d[1] * v[1] + d[2] * v[2];
+        buf[n] = [along(&vectors[2]), along(&vectors[1]), along(&vectors[0])];
+        n += 1;
+    }
+    let local = &buf[..n];
     if local.len() < 10 {
         return plane;
     }
     let basis = |p: &[f64; 3]| [p[0] * p[0], p[0] * p[1], p[1] * p[1], p[0], p[1], 1.0];
     let mut a = [[0.0; 6]; 6];
     let mut b = [0.0; 6];
-    for p in &local {
+    for p in local {
         let f = basis(p);
         for i in 0..6 {
             for j in 0..6 {

@@ -406,10 +406,55 @@ fn train_writes_a_loadable_model_and_refuses_test_shapes() {
         data.iter().any(|d| d.as_str().unwrap().starts_with("scan:")),
         "{data:?}"
     );
+    assert_eq!(model["training"]["patch_scale"], 1.0);
+    // Smaller outlier patches: recorded in the model, which `clean` then cuts its outlier patches with.
+    scans["patch_scale"] = serde_json::json!(0.4);
+    scans["out"] = serde_json::json!(tmp.path().join("run-small"));
+    std::fs::write(&cfg, serde_json::to_string(&scans).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let small = tmp.path().join("run-small/model.json");
+    let model: serde_json::Value = serde_json::from_slice(&std::fs::read(&small).unwrap()).unwrap();
+    assert_eq!(model["training"]["patch_scale"], 0.4);
+    let report = tmp.path().join("report.json");
+    let cleaned = tmp.path().join("cleaned.las");
+    let clean = |extra: &[&str]| {
+        let mut args = vec![
+            "clean",
+            sample.to_str().unwrap(),
+            "-o",
+            cleaned.to_str().unwrap(),
+            "--no-denoise",
+            "--outlier-model",
+            small.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        r["outlier_radius"].as_f64().unwrap() / r["radius"].as_f64().unwrap()
+    };
+    assert!((clean(&[]) - 0.4).abs() < 1e-9, "the model's fraction by default");
+    assert!(
+        (clean(&["--outlier-radius", "0.7"]) - 0.7).abs() < 1e-9,
+        "or the flag's"
+    );
+    scans["patch_scale"] = serde_json::json!(1.5);
+    std::fs::write(&cfg, serde_json::to_string(&scans).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert_one_line_error(&o, "patch_scale 1.5");
+    scans["patch_scale"] = serde_json::json!(1.0);
     scans["stage"] = serde_json::json!("denoise");
     std::fs::write(&cfg, serde_json::to_string(&scans).unwrap()).unwrap();
     let o = run(&["train", cfg.to_str().unwrap()]);
     assert_one_line_error(&o, "scans train the outlier stage only");
+    scans.as_object_mut().unwrap().remove("scans");
+    scans["patch_scale"] = serde_json::json!(0.5);
+    std::fs::write(&cfg, serde_json::to_string(&scans).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert_one_line_error(&o, "for the outlier stage only");
 }
 
 #[test]
@@ -509,6 +554,8 @@ fn clean_runs_on_the_sample_with_the_default_model_and_reports() {
     assert_eq!(r["points_out"], 1000, "classify mode writes every point");
     assert_eq!(r["outlier_mode"], "classify");
     assert!(r["radius"].as_f64().unwrap() > 0.0);
+    let outlier_radius = r["outlier_radius"].as_f64().unwrap();
+    assert!(outlier_radius > 0.0 && outlier_radius <= r["radius"].as_f64().unwrap());
     let passes = r["mean_passes"].as_f64().unwrap();
     assert!(
         (0.0..=r["iterations"].as_f64().unwrap()).contains(&passes),
@@ -558,6 +605,11 @@ fn clean_refuses_bad_input_and_its_own_input_in_one_line() {
         "2 parsecs",
     ]);
     assert_one_line_error(&o, "--memory-limit");
+    for bad in ["0", "1.5", "half"] {
+        let flag = format!("--outlier-radius={bad}");
+        let o = run(&["clean", las.to_str().unwrap(), "-o", out.to_str().unwrap(), &flag]);
+        assert_one_line_error(&o, "--outlier-radius");
+    }
     for bad in ["many", "-2"] {
         let flag = format!("--iterations={bad}");
         let o = run(&["clean", las.to_str().unwrap(), "-o", out.to_str().unwrap(), &flag]);

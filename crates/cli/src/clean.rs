@@ -86,6 +86,9 @@ pub struct CleanArgs {
     /// Dense outlier network: patches per point (more is slower and surer).
     #[arg(long, default_value_t = 16.0)]
     pub outlier_coverage: f64,
+    /// Outlier network: patch radius as a fraction of --radius [default: the fraction it was trained at]
+    #[arg(long)]
+    pub outlier_radius: Option<String>,
     /// Pass points already classified as noise (class 7 or 18) through untouched and unseen by the networks.
     #[arg(long)]
     pub skip_noise: bool,
@@ -187,6 +190,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     settings.threshold = args.threshold;
     settings.coverage = args.coverage;
     settings.outlier_coverage = args.outlier_coverage;
+    settings.outlier_radius = args.outlier_radius.as_deref().map(parse_fraction).transpose()?;
     let options = CleanOptions {
         outliers: args.outliers.map(|o| match o {
             OutlierArg::Remove => OutlierMode::Remove,
@@ -267,4 +271,12 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         )),
     );
     Ok(())
+}
+
+/// `--outlier-radius`: a fraction in (0, 1].
+fn parse_fraction(v: &str) -> Result<f64> {
+    match v.parse::<f64>() {
+        Ok(f) if f > 0.0 && f <= 1.0 => Ok(f),
+        _ => anyhow::bail!("--outlier-radius {v}: expected a fraction of the radius in (0, 1]"),
+    }
 }

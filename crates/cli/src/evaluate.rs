@@ -340,6 +340,11 @@ pub struct BenchOptions {
     /// Our dense networks: patches per point.
     #[arg(long, default_value_t = 4.0)]
     pub coverage: f64,
+    /// Score the outlier sets on this many random points each (every method on the same points) and leave out
+    /// denoising: a spot check for networks too slow to run whole shapes, such as the `paper` preset. The model
+    /// directory then needs no denoiser.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub spot: Option<u64>,
 }
 
 /// Our networks as a quality-bench method: the paper's protocol puts every shape at unit diagonal, so the patch
@@ -347,7 +352,8 @@ pub struct BenchOptions {
 struct Ours {
     name: String,
     outliers: pointclean_pipeline::Network,
-    denoise: pointclean_pipeline::Network,
+    /// `None` in a spot check (outliers only).
+    denoise: Option<pointclean_pipeline::Network>,
     settings: pointclean_pipeline::Settings,
 }
 
@@ -359,7 +365,7 @@ impl quality::Cleaner for Ours {
     fn denoise(&self, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
         let nets = pointclean_pipeline::Networks {
             outliers: None,
-            denoise: Some(&self.denoise),
+            denoise: Some(self.denoise.as_ref().expect("a denoiser outside spot checks")),
         };
         pointclean_pipeline::clean_cloud(points, &nets, &self.settings)
             .expect("in-memory cleaning of a generated cloud")
@@ -376,6 +382,14 @@ impl quality::Cleaner for Ours {
             .expect("in-memory cleaning of a generated cloud")
             .0
             .outlier
+    }
+
+    fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Vec<bool> {
+        pointclean_pipeline::outlier_scores_at(points, &self.outliers, &self.settings, which)
+            .expect("in-memory scoring of a generated cloud")
+            .into_iter()
+            .map(|p| p > self.settings.threshold)
+            .collect()
     }
 }
 
@@ -410,7 +424,13 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
                 )
             },
             outliers: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Outliers)?,
-            denoise: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Denoise)?,
+            denoise: match o.spot {
+                Some(_) => None,
+                None => Some(pointclean_pipeline::models::network(
+                    &o.model,
+                    pointclean_model::Stage::Denoise,
+                )?),
+            },
             settings,
         })
     };
@@ -421,6 +441,10 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
     if o.quick {
         options.noise_levels = vec![0.0, 0.01];
         options.outlier_noise_levels = vec![0.0];
+    }
+    if let Some(m) = o.spot {
+        options.spot = Some(m as usize);
+        options.noise_levels.clear();
     }
     std::fs::create_dir_all(&o.out).with_context(|| format!("{}: cannot create", o.out.display()))?;
     let start = std::time::Instant::now();

@@ -64,6 +64,10 @@ struct TrainConfig {
     /// Patch radius as a fraction of the unit diagonal.
     #[serde(default = "default_radius")]
     radius: f64,
+    /// Outlier stage: patches cut at this fraction of the radius (shapes: of `radius`; scans: of their `auto`
+    /// radius); recorded in the model, and `clean` cuts the outlier pass's patches at the same fraction.
+    #[serde(default = "one_f64")]
+    patch_scale: f64,
     /// BatchNorm momentum of the running statistics, overriding the preset's (the reference's 0.01 lags far behind
     /// the weights in a short run; inference uses those statistics).
     #[serde(default)]
@@ -93,6 +97,9 @@ fn default_fractions() -> Vec<f64> {
 }
 fn default_scan_fractions() -> Vec<f64> {
     vec![0.02, 0.1, 0.3]
+}
+fn one_f64() -> f64 {
+    1.0
 }
 fn default_radius() -> f64 {
     0.05
@@ -240,6 +247,7 @@ fn load_scan(path: &Path, patch_points: usize, seed: u64) -> Result<Scan> {
 /// Real scans with outliers added on the fly.
 struct Scans {
     scans: Vec<Scan>,
+    patch_scale: f64,
     fractions: Vec<f64>,
     uniform: bool,
     seed: u64,
@@ -269,7 +277,7 @@ impl ExampleSource for Scans {
             noisy,
             clean: None,
             labels: Some(labels),
-            radius: scan.radius,
+            radius: scan.radius * self.patch_scale,
         }
     }
 }
@@ -404,6 +412,14 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
             config_path.display()
         );
     }
+    if !(tc.patch_scale > 0.0 && tc.patch_scale <= 1.0) || (tc.patch_scale != 1.0 && tc.stage != Stage::Outliers) {
+        bail!(
+            "{}: patch_scale {} (a fraction in (0, 1], for the outlier stage only: the denoiser's patches are the \
+             run's radius)",
+            config_path.display(),
+            tc.patch_scale
+        );
+    }
     if !tc.allow_test_shapes {
         if let Some(bad) = shapes.iter().chain(&validation).find(|p| is_test_shape(p)) {
             bail!("{}: one of the paper's test shapes; quality figures are reported on these, so they are never trained on", bad.display());
@@ -429,11 +445,11 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
         levels: tc.noise_levels.clone(),
         fractions: tc.outlier_fractions.clone(),
         uniform: tc.uniform_outliers,
-        radius: tc.radius,
+        radius: tc.radius * tc.patch_scale,
         seed: options.seed ^ salt,
     };
     let (training, val): (Box<dyn ExampleSource>, Box<dyn ExampleSource>) = if !tc.pairs.is_empty() {
-        let ex = load_pairs(&tc.pairs, tc.radius)?;
+        let ex = load_pairs(&tc.pairs, tc.radius * tc.patch_scale)?;
         let need_clean = tc.stage == Stage::Denoise;
         if ex.iter().any(|e| {
             if need_clean {
@@ -485,6 +501,7 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
                 generated,
                 Box::new(Scans {
                     scans: loaded,
+                    patch_scale: tc.patch_scale,
                     fractions: tc.scan_outlier_fractions.clone(),
                     uniform: tc.uniform_outliers,
                     seed: options.seed,
@@ -502,6 +519,7 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
             .collect(),
         validation: validation.iter().map(|p| p.display().to_string()).collect(),
         radius: format!("relative:{}", tc.radius),
+        patch_scale: tc.patch_scale,
         normalisation: "unit-diagonal".into(),
         noise_levels: tc.noise_levels.clone(),
         outlier_fractions: if tc.stage == Stage::Outliers {

@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use pointclean_spatial::SplitMix64;
 use serde::Serialize;
 
 use crate::baselines::{bilateral_smooth, jet_smooth, radius_outliers, statistical_outliers, BilateralOptions};
@@ -18,6 +19,12 @@ pub trait Cleaner: Sync {
     fn denoise(&self, points: &[[f64; 3]]) -> Vec<[f64; 3]>;
     /// Outlier flags for `points`.
     fn outliers(&self, points: &[[f64; 3]]) -> Vec<bool>;
+    /// Outlier flags of the points `which` only (a spot check, [`QualityOptions::spot`]); by default the
+    /// whole cloud's flags, picked. A cleaner too slow for whole shapes scores just those points.
+    fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Vec<bool> {
+        let all = self.outliers(points);
+        which.iter().map(|&i| all[i]).collect()
+    }
 }
 
 /// What to run.
@@ -41,6 +48,11 @@ pub struct QualityOptions {
     pub seed: u64,
     /// Run the classic baselines (off: only the input and the given cleaners).
     pub baselines: bool,
+    /// Score every method's outlier flags on this many points of each outlier set only (the same points for
+    /// every method, drawn at random), and give the cleaners no denoising or chamfer-after work: a spot check
+    /// for networks too slow to run whole shapes. Precision and recall are then estimates (about ±0.02 at 200
+    /// points per set and 10 shapes), `None` scores every point.
+    pub spot: Option<usize>,
 }
 
 impl QualityOptions {
@@ -56,6 +68,7 @@ impl QualityOptions {
             threads: 2,
             seed: 2019,
             baselines: true,
+            spot: None,
         }
     }
 }
@@ -288,12 +301,45 @@ pub fn run(
                         (m.to_string(), s, flags)
                     })
                     .collect();
+                let spot = options
+                    .spot
+                    .map(|m| spot_points(pts.len(), m, seed_for(options.seed, si, level, 5 + kind as u64)));
+                let spot_labels: Option<Vec<bool>> = spot.as_ref().map(|w| w.iter().map(|&i| labels[i]).collect());
+                let mut spot_flags: Vec<Option<Vec<bool>>> = vec![None; rows.len()];
                 for c in cleaners {
-                    rows.push((c.name(), "default".into(), c.outliers(&pts)));
+                    match &spot {
+                        // Only the spot points are flagged; the others count as kept (no chamfer-after).
+                        Some(w) => {
+                            let at = c.outliers_at(&pts, w);
+                            let mut flags = vec![false; pts.len()];
+                            for (&i, &f) in w.iter().zip(&at) {
+                                flags[i] = f;
+                            }
+                            rows.push((c.name(), "default".into(), flags));
+                            spot_flags.push(Some(at));
+                        }
+                        None => {
+                            rows.push((c.name(), "default".into(), c.outliers(&pts)));
+                            spot_flags.push(None);
+                        }
+                    }
                 }
                 // The paper's last comparison: the best SOR setting, then the best jet, against the clean shape.
                 // Score every setting once; the best SOR setting (by F1) also feeds the paper's last comparison.
-                let scores: Vec<_> = rows.iter().map(|r| outlier_scores(&labels, &r.2)).collect();
+                let scores: Vec<_> = rows
+                    .iter()
+                    .zip(&spot_flags)
+                    .map(|(r, at)| match (&spot, &spot_labels) {
+                        (Some(w), Some(l)) => {
+                            let picked: Vec<bool> = match at {
+                                Some(at) => at.clone(),
+                                None => w.iter().map(|&i| r.2[i]).collect(),
+                            };
+                            outlier_scores(l, &picked)
+                        }
+                        _ => outlier_scores(&labels, &r.2),
+                    })
+                    .collect();
                 let best_sor = (0..rows.len())
                     .filter(|&i| rows[i].0 == "sor")
                     .max_by(|&a, &b| scores[a].f1.total_cmp(&scores[b].f1));
@@ -311,7 +357,7 @@ pub fn run(
                                 cloud_distances(&jet_smooth(&kept, k, t), &clean, options.reference_sample, t).chamfer
                             })
                             .fold(f64::INFINITY, f64::min)
-                    } else if let Some(c) = cleaner {
+                    } else if let (Some(c), None) = (cleaner, &spot) {
                         cloud_distances(&c.denoise(&kept(flags)), &clean, options.reference_sample, t).chamfer
                     } else {
                         f64::NAN
@@ -334,6 +380,20 @@ pub fn run(
         }
     }
     Ok(report)
+}
+
+/// `m` distinct indices below `n` (all of them if `m >= n`), drawn with `seed`, ascending.
+fn spot_points(n: usize, m: usize, seed: u64) -> Vec<usize> {
+    let mut rng = SplitMix64::new(seed);
+    let mut all: Vec<usize> = (0..n).collect();
+    let m = m.min(n);
+    for i in 0..m {
+        let j = i + (rng.next_u64() % (n - i) as u64) as usize;
+        all.swap(i, j);
+    }
+    all.truncate(m);
+    all.sort_unstable();
+    all
 }
 
 /// Mean over shapes of each (method, setting) at each level.
@@ -368,9 +428,17 @@ pub fn markdown(report: &QualityReport, options: &QualityOptions) -> String {
     let means = mean_chamfer(report);
     let levels = &options.noise_levels;
     let mut s = String::new();
+    if !levels.is_empty() {
+        denoise_markdown(&mut s, &means, levels, options.shapes.len());
+    }
+    outlier_markdown(&mut s, report, options);
+    s
+}
+
+fn denoise_markdown(s: &mut String, means: &[(String, String, f64, f64)], levels: &[f64], shapes: usize) {
     s.push_str(&format!(
         "Mean Chamfer measure ×1e4 over {} shapes (unit diagonal; lower is better)\n\n",
-        options.shapes.len()
+        shapes
     ));
     s.push_str("| method | setting |");
     for l in levels {
@@ -400,11 +468,19 @@ pub fn markdown(report: &QualityReport, options: &QualityOptions) -> String {
         s.push_str(&best.map_or(" – |".into(), |b| format!(" {:.3} ({} {}) |", b.3 * 1e4, b.0, b.1)));
     }
     s.push_str("\n\n");
+}
+
+fn outlier_markdown(s: &mut String, report: &QualityReport, options: &QualityOptions) {
     for kind in ["gaussian", "uniform"] {
         s.push_str(&format!(
             "Outliers ({:.0}%, {kind}): mean F1 / F2 over shapes, per added noise level\n\n",
             options.outlier_fraction * 100.0
         ));
+        if let Some(m) = options.spot {
+            s.push_str(&format!(
+                "Spot check: every method scored on the same {m} random points of each set, not on all of them.\n\n"
+            ));
+        }
         s.push_str("| method | setting |");
         for l in &options.outlier_noise_levels {
             s.push_str(&format!(" noise {:.2}% |", l * 100.0));
@@ -491,7 +567,6 @@ pub fn markdown(report: &QualityReport, options: &QualityOptions) -> String {
             s.push('\n');
         }
     }
-    s
 }
 
 /// CSV of every row (denoising, then outliers).

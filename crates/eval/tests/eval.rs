@@ -235,3 +235,94 @@ fn baselines_improve_a_noisy_sphere() {
     let ror = outlier_scores(&labels, &radius_outliers(&pts, 0.08, 4, 2));
     assert!(ror.f1 > 0.6, "radius {ror:?}");
 }
+
+/// Flags the points far from the unit-diagonal sphere's surface, and records the spot checks it was asked for.
+struct FarFromSphere {
+    asked: std::sync::Mutex<Vec<(usize, Vec<usize>)>>,
+    whole: std::sync::atomic::AtomicUsize,
+}
+
+impl FarFromSphere {
+    fn flag(p: &[f64; 3]) -> bool {
+        // The sphere of radius 1 scaled to a unit diagonal (2√3) has radius 1/(2√3) ≈ 0.289.
+        ((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 0.2887).abs() > 0.02
+    }
+}
+
+impl pointclean_eval::quality::Cleaner for FarFromSphere {
+    fn name(&self) -> String {
+        "far".into()
+    }
+    fn denoise(&self, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
+        points.to_vec()
+    }
+    fn outliers(&self, points: &[[f64; 3]]) -> Vec<bool> {
+        self.whole.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        points.iter().map(FarFromSphere::flag).collect()
+    }
+    fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Vec<bool> {
+        self.asked.lock().unwrap().push((points.len(), which.to_vec()));
+        which.iter().map(|&i| FarFromSphere::flag(&points[i])).collect()
+    }
+}
+
+#[test]
+fn a_spot_check_scores_the_same_few_points_of_every_method() {
+    use pointclean_eval::quality::{run, QualityOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sphere.xyz");
+    let text: String = sphere(3000, 12)
+        .iter()
+        .map(|p| format!("{} {} {}\n", p[0], p[1], p[2]))
+        .collect();
+    std::fs::write(&path, text).unwrap();
+    let mut options = QualityOptions::paper(vec![path]);
+    options.noise_levels.clear();
+    options.outlier_noise_levels = vec![0.0];
+    let cleaner = FarFromSphere {
+        asked: Default::default(),
+        whole: Default::default(),
+    };
+    let whole = run(&options, &[&cleaner], |_| {}).unwrap();
+    assert_eq!(
+        cleaner.whole.load(std::sync::atomic::Ordering::Relaxed),
+        2,
+        "one whole run per outlier kind"
+    );
+    // Spot points covering the whole cloud: the same scores as no spot check.
+    options.spot = Some(10_000);
+    let all = run(&options, &[&cleaner], |_| {}).unwrap();
+    for (a, b) in whole.outliers.iter().zip(&all.outliers) {
+        assert_eq!((&a.method, &a.setting, a.f1, a.f2), (&b.method, &b.setting, b.f1, b.f2));
+    }
+    // 200 points: the cleaner scores just those (distinct, ascending, fresh per set), never the whole cloud.
+    options.spot = Some(200);
+    cleaner.asked.lock().unwrap().clear();
+    let spot = run(&options, &[&cleaner], |_| {}).unwrap();
+    assert_eq!(
+        cleaner.whole.load(std::sync::atomic::Ordering::Relaxed),
+        2,
+        "spot checks never ask for all"
+    );
+    let asked = cleaner.asked.lock().unwrap();
+    assert_eq!(asked.len(), 2);
+    for (n, which) in asked.iter() {
+        assert_eq!(which.len(), 200);
+        assert!(which.windows(2).all(|w| w[0] < w[1]) && which.iter().all(|&i| i < *n));
+    }
+    assert_ne!(asked[0].1, asked[1].1, "each set draws its own points");
+    let far = |r: &&pointclean_eval::quality::OutlierRow| r.method == "far";
+    assert!(spot.outliers.iter().filter(far).all(|r| r.chamfer_after.is_nan()));
+    assert!(spot.denoise.is_empty());
+    // An estimate of the whole-cloud figure, not a different measure.
+    for (a, b) in whole.outliers.iter().zip(&spot.outliers).filter(|(a, _)| a.f1 > 0.5) {
+        assert!(
+            (a.f1 - b.f1).abs() < 0.12,
+            "{} {}: {} vs {}",
+            a.method,
+            a.setting,
+            a.f1,
+            b.f1
+        );
+    }
+}

@@ -14,7 +14,7 @@ use crate::{Error, Result};
 pub const FORMAT_VERSION: u32 = 1;
 
 /// How a model was trained, stored with it.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainingInfo {
     /// Training shapes / files.
     pub data: Vec<String>,
@@ -22,6 +22,9 @@ pub struct TrainingInfo {
     pub validation: Vec<String>,
     /// Patch radius policy used in training (`relative:0.05`, `auto`...).
     pub radius: String,
+    /// Patches were cut at this fraction of `radius` (scans: of their `auto` radius); inference does the same.
+    #[serde(default = "one")]
+    pub patch_scale: f64,
     /// How clouds were normalised (`unit-diagonal`).
     pub normalisation: String,
     /// Noise levels (fractions of the diagonal) trained on.
@@ -34,6 +37,27 @@ pub struct TrainingInfo {
     pub git_revision: Option<String>,
     /// True for weights that were never trained (tests only; never shipped as a default).
     pub untrained: bool,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl Default for TrainingInfo {
+    fn default() -> TrainingInfo {
+        TrainingInfo {
+            data: vec![],
+            validation: vec![],
+            radius: String::new(),
+            patch_scale: 1.0,
+            normalisation: String::new(),
+            noise_levels: vec![],
+            outlier_fractions: vec![],
+            options: serde_json::Value::Null,
+            git_revision: None,
+            untrained: false,
+        }
+    }
 }
 
 /// The JSON beside the weights.

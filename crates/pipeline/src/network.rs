@@ -59,6 +59,12 @@ impl Network {
         self.file.config.stage
     }
 
+    /// The fraction of the run's patch radius this network's patches are cut at (1 unless it was trained on
+    /// smaller balls, `patch_scale` in the training config).
+    pub fn patch_scale(&self) -> f64 {
+        self.file.training.patch_scale
+    }
+
     /// Rows predicted per patch: N (dense) or 1 (centre).
     pub fn rows(&self) -> usize {
         match self.file.config.head {

@@ -153,6 +153,8 @@ pub struct Report {
     pub radius: f64,
     /// How the radius was chosen.
     pub radius_reason: String,
+    /// Patch radius of the outlier pass in file units (a fraction of `radius`), 0 without one.
+    pub outlier_radius: f64,
     /// Halo width in file units.
     pub halo: f64,
     /// Tiles holding points.
@@ -442,6 +444,7 @@ pub fn clean_file(
         settings.radius = choice.radius;
         report.radius = choice.radius;
         report.radius_reason = choice.reason.clone();
+        report.outlier_radius = networks.outliers.map_or(0.0, |n| settings.outlier_patch_radius(n));
         let reach = Reach::of(networks, settings.iterations);
         let halo = reach.halo(choice.radius) * (1.0 + 1e-6) + choice.radius * 1e-6;
         report.halo = halo;
@@ -467,8 +470,13 @@ pub fn clean_file(
             )?,
         };
         report.tile_size = tiling.tile_size();
+        let outlier_patches = if networks.outliers.is_some() && report.outlier_radius != choice.radius {
+            format!(" (outlier patches {:.6})", report.outlier_radius)
+        } else {
+            String::new()
+        };
         progress(Event::Note(format!(
-            "radius {:.6} ({}), halo {:.6}, {} tile(s) of {:.3}",
+            "radius {:.6} ({}){outlier_patches}, halo {:.6}, {} tile(s) of {:.3}",
             choice.radius,
             choice.reason,
             halo,

@@ -52,6 +52,10 @@ pub struct Settings {
     pub coverage: f64,
     /// Dense head: the expected number of patches covering a point in the outlier pass.
     pub outlier_coverage: f64,
+    /// The outlier pass's patch radius, as a fraction of `radius` (its patches can see finer detail than the
+    /// denoiser's: an outlier a few spacings off the surface stands out in a small ball, `docs/MODELS.md`);
+    /// `None`: the fraction the outlier network was trained at ([`Network::patch_scale`]).
+    pub outlier_radius: Option<f64>,
     /// Inflation: neighbours averaged (PointCleanNet's k = 100), capped at the radius.
     pub inflation_k: usize,
     /// Global seed of the patch draws.
@@ -73,9 +77,25 @@ impl Settings {
             threshold: 0.5,
             coverage: 4.0,
             outlier_coverage: 16.0,
+            outlier_radius: None,
             inflation_k: 100,
             seed: 0,
             threads: 1,
+        }
+    }
+}
+
+impl Settings {
+    /// The radius the outlier pass of `net` cuts its patches at.
+    pub fn outlier_patch_radius(&self, net: &Network) -> f64 {
+        self.radius * self.outlier_radius.unwrap_or(net.patch_scale())
+    }
+
+    /// The settings the outlier pass of `net` cuts its patches with.
+    fn outlier_pass(&self, net: &Network) -> Settings {
+        Settings {
+            radius: self.outlier_patch_radius(net),
+            ..self.clone()
         }
     }
 }
@@ -309,6 +329,37 @@ pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -
     )
 }
 
+/// The outlier probabilities of the points `which` of a whole cloud, and nothing else: a spot check for networks
+/// too slow to score every point (the `paper` preset's centre head needs one patch per point). Each probability is
+/// the one [`clean_cloud`] gives that point (the same patches, seeded by the point's index), at the cost of the
+/// patches that cover the chosen points only.
+///
+/// # Panics
+/// If an index of `which` is not below `xyz.len()`.
+pub fn outlier_scores_at(xyz: &[[f64; 3]], net: &Network, s: &Settings, which: &[usize]) -> Result<Vec<f32>> {
+    let n = xyz.len();
+    let cloud = Cloud::new(xyz.to_vec(), (0..n as u64).collect());
+    let dist = vec![0.0; n];
+    let mut need = vec![false; n];
+    for &i in which {
+        need[i] = true;
+    }
+    let mut stats = TileStats::default();
+    let pred = predict(
+        net,
+        &cloud,
+        xyz,
+        &dist,
+        &need,
+        0.0,
+        0,
+        &s.outlier_pass(net),
+        &Cancel::default(),
+        &mut stats,
+    )?;
+    Ok(which.iter().map(|&i| pred[i]).collect())
+}
+
 /// Cleans one tile; returns the results of its core points.
 pub fn clean_tile(
     tile: &TileInput,
@@ -334,7 +385,18 @@ pub fn clean_tile(
         let cloud = Cloud::new(tile.xyz.to_vec(), tile.original.to_vec());
         stats.neighbour_seconds += t.elapsed().as_secs_f64();
         let need: Vec<bool> = tile.dist.iter().map(|&d| d <= m1 + eps).collect();
-        let pred = predict(net, &cloud, tile.xyz, tile.dist, &need, m1, 0, s, cancel, &mut stats)?;
+        let pred = predict(
+            net,
+            &cloud,
+            tile.xyz,
+            tile.dist,
+            &need,
+            m1,
+            0,
+            &s.outlier_pass(net),
+            cancel,
+            &mut stats,
+        )?;
         for i in 0..n {
             if need[i] {
                 score[i] = pred[i];

@@ -2,7 +2,9 @@
 //! costs no denoiser work), noisy input moves, and `--iterations` values parse.
 
 use pointclean_model::{Config, Head, Stage};
-use pointclean_pipeline::{clean_cloud, noise_estimate, Knot, Network, Networks, PassSchedule, Settings};
+use pointclean_pipeline::{
+    clean_cloud, noise_estimate, outlier_scores_at, Knot, Network, Networks, PassSchedule, Settings,
+};
 use pointclean_spatial::SplitMix64;
 
 /// A 120 × 120 grid, spacing 1, on the plane z = 0, with Gaussian noise of σ along z.
@@ -100,4 +102,31 @@ fn iterations_values_parse() {
         assert!(s.set_passes(bad, 1.0).is_err(), "{bad:?}");
     }
     assert!(s.set_passes("2", 0.0).is_err(), "step 0");
+}
+
+#[test]
+fn spot_scores_are_the_whole_clouds_scores_of_those_points() {
+    let cloud = plane(0.3, 7);
+    let mut settings = Settings::new(RADIUS);
+    settings.seed = 9;
+    let which: Vec<usize> = (0..cloud.len()).step_by(97).collect();
+    for head in [Head::Dense, Head::Center] {
+        let net = Network::untrained(&Config::tiny(Stage::Outliers, head), 4).unwrap();
+        let nets = Networks {
+            outliers: Some(&net),
+            denoise: None,
+        };
+        let (whole, _) = clean_cloud(&cloud, &nets, &settings).unwrap();
+        let spot = outlier_scores_at(&cloud, &net, &settings, &which).unwrap();
+        assert_eq!(spot.len(), which.len());
+        for (&i, &p) in which.iter().zip(&spot) {
+            assert!(
+                (p - whole.score[i]).abs() < 1e-5,
+                "{head:?} point {i}: {p} vs {}",
+                whole.score[i]
+            );
+        }
+        let spread = spot.iter().fold(f32::INFINITY, |a, &b| a.min(b)) < spot.iter().fold(0f32, |a, &b| a.max(b));
+        assert!(spread, "{head:?}: untrained scores still differ between points");
+    }
 }

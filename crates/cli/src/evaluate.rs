@@ -467,14 +467,19 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
     write("quality.csv", quality::csv(&report))?;
     write("quality.md", md.clone())?;
     write("quality.json", serde_json::to_string_pretty(&report)?)?;
-    plot::chamfer_vs_noise(&report, &o.out.join("chamfer_vs_noise.svg")).context("chamfer plot")?;
+    let mut plots = vec!["outliers_f1_f2.svg"];
+    if !report.denoise.is_empty() {
+        plot::chamfer_vs_noise(&report, &o.out.join("chamfer_vs_noise.svg")).context("chamfer plot")?;
+        plots.push("chamfer_vs_noise.svg");
+    }
     plot::outlier_scores(&report, &o.out.join("outliers_f1_f2.svg")).context("outlier plot")?;
     println!("{md}");
     eprintln!(
-        "pointclean: bench quality: {} shapes in {:.0} s; wrote {}/quality.{{csv,md,json}} and two SVG plots",
+        "pointclean: bench quality: {} shapes in {:.0} s; wrote {}/quality.{{csv,md,json}} and {}",
         options.shapes.len(),
         start.elapsed().as_secs_f64(),
-        o.out.display()
+        o.out.display(),
+        plots.join(", ")
     );
     Ok(())
 }

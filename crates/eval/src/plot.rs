@@ -42,6 +42,9 @@ pub fn chamfer_vs_noise(report: &QualityReport, path: &Path) -> std::io::Result<
     }
     let xmax = means.iter().map(|m| m.2 * 100.0).fold(0.0, f64::max).max(0.1);
     let ys: Vec<f64> = series.iter().flat_map(|s| s.1.iter().map(|p| p.1)).collect();
+    if ys.is_empty() {
+        return Err(err("no denoising measurements (with a Chamfer above 0) to plot"));
+    }
     let (ymin, ymax) = (
         ys.iter().cloned().fold(f64::INFINITY, f64::min).max(1e-6),
         ys.iter().cloned().fold(0.0, f64::max).max(1e-5),

@@ -49,7 +49,7 @@ pub struct QualityOptions {
     /// Run the classic baselines (off: only the input and the given cleaners).
     pub baselines: bool,
     /// Score every method's outlier flags on this many points of each outlier set only (the same points for
-    /// every method, drawn at random), and give the cleaners no denoising or chamfer-after work: a spot check
+    /// every method, drawn at random), and leave out the denoising and chamfer-after measurements: a spot check
     /// for networks too slow to run whole shapes. Precision and recall are then estimates (about ±0.02 at 200
     /// points per set and 10 shapes), `None` scores every point.
     pub spot: Option<usize>,
@@ -349,7 +349,7 @@ pub fn run(
                 for (i, (method, setting, flags)) in rows.iter().enumerate() {
                     let s = scores[i];
                     let cleaner = cleaners.iter().find(|c| &c.name() == method);
-                    let chamfer_after = if Some(i) == best_sor {
+                    let chamfer_after = if Some(i) == best_sor && spot.is_none() {
                         let kept = kept(flags);
                         [24, 64, 128]
                             .iter()

@@ -311,9 +311,16 @@ fn a_spot_check_scores_the_same_few_points_of_every_method() {
         assert!(which.windows(2).all(|w| w[0] < w[1]) && which.iter().all(|&i| i < *n));
     }
     assert_ne!(asked[0].1, asked[1].1, "each set draws its own points");
-    let far = |r: &&pointclean_eval::quality::OutlierRow| r.method == "far";
-    assert!(spot.outliers.iter().filter(far).all(|r| r.chamfer_after.is_nan()));
+    assert!(
+        spot.outliers.iter().all(|r| r.chamfer_after.is_nan()),
+        "no chamfer-after in a spot check"
+    );
     assert!(spot.denoise.is_empty());
+    // Its plots: the outlier bars, and a refusal (not a hang) for a Chamfer plot with nothing to draw.
+    let svg = dir.path().join("plot.svg");
+    pointclean_eval::plot::outlier_scores(&spot, &svg).unwrap();
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
+    assert!(pointclean_eval::plot::chamfer_vs_noise(&spot, &svg).is_err());
     // An estimate of the whole-cloud figure, not a different measure.
     for (a, b) in whole.outliers.iter().zip(&spot.outliers).filter(|(a, _)| a.f1 > 0.5) {
         assert!(

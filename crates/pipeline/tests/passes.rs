@@ -128,5 +128,14 @@ fn spot_scores_are_the_whole_clouds_scores_of_those_points() {
         }
         let spread = spot.iter().fold(f32::INFINITY, |a, &b| a.min(b)) < spot.iter().fold(0f32, |a, &b| a.max(b));
         assert!(spread, "{head:?}: untrained scores still differ between points");
+        // Smaller outlier balls are other patches: other scores, and a whole run agrees with the spot check.
+        let mut small = settings.clone();
+        small.outlier_radius = Some(0.5);
+        let (whole_small, _) = clean_cloud(&cloud, &nets, &small).unwrap();
+        let spot_small = outlier_scores_at(&cloud, &net, &small, &which).unwrap();
+        assert_ne!(spot_small, spot, "{head:?}: --outlier-radius is used");
+        for (&i, &p) in which.iter().zip(&spot_small) {
+            assert!((p - whole_small.score[i]).abs() < 1e-5);
+        }
     }
 }

@@ -41,7 +41,8 @@ pub struct CleanArgs {
     /// Write each point's outlier probability as an attribute `outlier_score` (PLY property, LAS extra bytes).
     #[arg(long)]
     pub scores: bool,
-    /// Denoising passes: `auto` (from the noise around each point, 0–5) or a count for every point (`3`, `1.5`).
+    /// Denoising passes: `auto` (from the noise around each point, 0–4 with the shipped schedule) or a count for
+    /// every point (`3`, `1.5`).
     #[arg(long, default_value = "auto")]
     pub iterations: String,
     /// With a count of --iterations: each pass moves points by this multiple of their displacement.

@@ -569,6 +569,37 @@ fn outlier_markdown(s: &mut String, report: &QualityReport, options: &QualityOpt
     }
 }
 
+/// A CSV field: as it is, or in double quotes (inner quotes doubled) where it holds a comma, a quote or a line
+/// break (a method name such as `pointcleannet (DIR, auto it, coverage 4)`).
+fn quoted(field: &str) -> std::borrow::Cow<'_, str> {
+    if field.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", field.replace('"', "\"\"")).into()
+    } else {
+        field.into()
+    }
+}
+
+/// The fields of one CSV record as [`quoted`] writes them; `None` for an unterminated quote.
+fn split_record(line: &str) -> Option<Vec<String>> {
+    let mut fields = vec![String::new()];
+    let mut chars = line.chars().peekable();
+    let mut in_quotes = false;
+    while let Some(c) = chars.next() {
+        let field = fields.last_mut().expect("never empty");
+        match (c, in_quotes) {
+            ('"', false) if field.is_empty() => in_quotes = true,
+            ('"', true) if chars.peek() == Some(&'"') => {
+                field.push('"');
+                chars.next();
+            }
+            ('"', true) => in_quotes = false,
+            (',', false) => fields.push(String::new()),
+            (c, _) => field.push(c),
+        }
+    }
+    (!in_quotes).then_some(fields)
+}
+
 /// CSV of every row (denoising, then outliers).
 /// Reads back what [`csv`] wrote (to combine a baselines-only run with a later run of other methods).
 pub fn from_csv(text: &str) -> Result<QualityReport, String> {
@@ -577,8 +608,9 @@ pub fn from_csv(text: &str) -> Result<QualityReport, String> {
         if line.trim().is_empty() {
             continue;
         }
-        let f: Vec<&str> = line.split(',').collect();
         let bad = |what: &str| format!("line {}: {what}", i + 1);
+        let fields = split_record(line).ok_or_else(|| bad("unbalanced quotes"))?;
+        let f: Vec<&str> = fields.iter().map(String::as_str).collect();
         if f.len() != 14 {
             return Err(bad("expected 14 fields"));
         }
@@ -665,13 +697,28 @@ pub fn csv(report: &QualityReport) -> String {
     for r in &report.denoise {
         s.push_str(&format!(
             "denoise,{},{},,{},{},{:e},{:e},,,,,,{:.3}\n",
-            r.shape, r.level, r.method, r.setting, r.chamfer, r.rmsd, r.seconds
+            quoted(&r.shape),
+            r.level,
+            quoted(&r.method),
+            quoted(&r.setting),
+            r.chamfer,
+            r.rmsd,
+            r.seconds
         ));
     }
     for r in &report.outliers {
         s.push_str(&format!(
             "outliers,{},{},{},{},{},,,{:.6},{:.6},{:.6},{:.6},{:e},\n",
-            r.shape, r.level, r.kind, r.method, r.setting, r.precision, r.recall, r.f1, r.f2, r.chamfer_after
+            quoted(&r.shape),
+            r.level,
+            quoted(&r.kind),
+            quoted(&r.method),
+            quoted(&r.setting),
+            r.precision,
+            r.recall,
+            r.f1,
+            r.f2,
+            r.chamfer_after
         ));
     }
     s

@@ -333,3 +333,41 @@ fn a_spot_check_scores_the_same_few_points_of_every_method() {
         );
     }
 }
+
+#[test]
+fn the_quality_csv_reads_back_names_with_commas_and_quotes() {
+    use pointclean_eval::quality::{csv, from_csv, DenoiseRow, OutlierRow, QualityReport};
+    let method = "pointcleannet (runs/a, \"b\", auto it, coverage 4)";
+    let report = QualityReport {
+        denoise: vec![DenoiseRow {
+            shape: "ball".into(),
+            level: 0.01,
+            method: method.into(),
+            setting: "default".into(),
+            chamfer: 1.5e-5,
+            rmsd: 2e-3,
+            seconds: 1.25,
+        }],
+        outliers: vec![OutlierRow {
+            shape: "ball".into(),
+            kind: "uniform".into(),
+            level: 0.0,
+            method: method.into(),
+            setting: "r0.01-n4".into(),
+            precision: 0.5,
+            recall: 0.25,
+            f1: 0.333333,
+            f2: 0.277778,
+            chamfer_after: f64::NAN,
+        }],
+    };
+    let back = from_csv(&csv(&report)).unwrap();
+    assert_eq!(back.denoise[0].method, method);
+    assert_eq!(back.outliers[0].method, method);
+    assert_eq!((back.denoise[0].chamfer, back.outliers[0].recall), (1.5e-5, 0.25));
+    assert!(back.outliers[0].chamfer_after.is_nan());
+    assert!(
+        from_csv("header\noutliers,\"open,1").is_err(),
+        "an unterminated quote is an error"
+    );
+}

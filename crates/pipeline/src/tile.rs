@@ -83,9 +83,7 @@ impl Settings {
             threads: 1,
         }
     }
-}
 
-impl Settings {
     /// The radius the outlier pass of `net` cuts its patches at.
     pub fn outlier_patch_radius(&self, net: &Network) -> f64 {
         self.radius * self.outlier_radius.unwrap_or(net.patch_scale())

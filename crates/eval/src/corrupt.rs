@@ -153,11 +153,7 @@ pub fn replace_with_outliers(
     let diag = bounds.diagonal();
     let mut g = Normal::new(seed ^ 0x0071_11E5);
     // Which points: the first `count` of a seeded shuffle.
-    let mut order: Vec<usize> = (0..n).collect();
-    for i in 0..count {
-        let j = i + g.uniform().below((n - i) as u64) as usize;
-        order.swap(i, j);
-    }
+    let order = shuffled_prefix(n, count, |m| g.uniform().below(m));
     let surface = PointIndex::new(clean);
     let sigma = noise_sigma(0.2, diag);
     let threshold = min_distance.max(diag * 1e-9);
@@ -189,6 +185,17 @@ pub fn replace_with_outliers(
         };
     }
     labels
+}
+
+/// `0..n` with its first `count` entries a uniform random choice (a partial Fisher–Yates shuffle); `below(m)`
+/// draws an index below `m`.
+pub(crate) fn shuffled_prefix(n: usize, count: usize, mut below: impl FnMut(u64) -> u64) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in 0..count.min(n) {
+        let j = i + below((n - i) as u64) as usize;
+        order.swap(i, j);
+    }
+    order
 }
 
 /// `n` points uniformly distributed by area over the mesh's triangles (barycentric sampling).

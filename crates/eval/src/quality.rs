@@ -8,7 +8,9 @@ use pointclean_spatial::SplitMix64;
 use serde::Serialize;
 
 use crate::baselines::{bilateral_smooth, jet_smooth, radius_outliers, statistical_outliers, BilateralOptions};
-use crate::corrupt::{add_gaussian_noise, noise_sigma, replace_with_outliers, Normalisation, OutlierKind};
+use crate::corrupt::{
+    add_gaussian_noise, noise_sigma, replace_with_outliers, shuffled_prefix, Normalisation, OutlierKind,
+};
 use crate::metrics::{cloud_distances, outlier_scores};
 
 /// A cleaner under test besides the classic baselines (the learned pipeline plugs in here).
@@ -304,40 +306,29 @@ pub fn run(
                 let spot = options
                     .spot
                     .map(|m| spot_points(pts.len(), m, seed_for(options.seed, si, level, 5 + kind as u64)));
-                let spot_labels: Option<Vec<bool>> = spot.as_ref().map(|w| w.iter().map(|&i| labels[i]).collect());
-                let mut spot_flags: Vec<Option<Vec<bool>>> = vec![None; rows.len()];
                 for c in cleaners {
-                    match &spot {
+                    let flags = match &spot {
                         // Only the spot points are flagged; the others count as kept (no chamfer-after).
                         Some(w) => {
-                            let at = c.outliers_at(&pts, w);
                             let mut flags = vec![false; pts.len()];
-                            for (&i, &f) in w.iter().zip(&at) {
+                            for (&i, f) in w.iter().zip(c.outliers_at(&pts, w)) {
                                 flags[i] = f;
                             }
-                            rows.push((c.name(), "default".into(), flags));
-                            spot_flags.push(Some(at));
+                            flags
                         }
-                        None => {
-                            rows.push((c.name(), "default".into(), c.outliers(&pts)));
-                            spot_flags.push(None);
-                        }
-                    }
+                        None => c.outliers(&pts),
+                    };
+                    rows.push((c.name(), "default".into(), flags));
                 }
                 // The paper's last comparison: the best SOR setting, then the best jet, against the clean shape.
-                // Score every setting once; the best SOR setting (by F1) also feeds the paper's last comparison.
+                // Score every setting once (on the spot points only, in a spot check); the best SOR setting (by
+                // F1) also feeds the paper's last comparison.
+                let pick = |v: &[bool], w: &[usize]| -> Vec<bool> { w.iter().map(|&i| v[i]).collect() };
                 let scores: Vec<_> = rows
                     .iter()
-                    .zip(&spot_flags)
-                    .map(|(r, at)| match (&spot, &spot_labels) {
-                        (Some(w), Some(l)) => {
-                            let picked: Vec<bool> = match at {
-                                Some(at) => at.clone(),
-                                None => w.iter().map(|&i| r.2[i]).collect(),
-                            };
-                            outlier_scores(l, &picked)
-                        }
-                        _ => outlier_scores(&labels, &r.2),
+                    .map(|r| match &spot {
+                        Some(w) => outlier_scores(&pick(&labels, w), &pick(&r.2, w)),
+                        None => outlier_scores(&labels, &r.2),
                     })
                     .collect();
                 let best_sor = (0..rows.len())
@@ -385,13 +376,8 @@ pub fn run(
 /// `m` distinct indices below `n` (all of them if `m >= n`), drawn with `seed`, ascending.
 fn spot_points(n: usize, m: usize, seed: u64) -> Vec<usize> {
     let mut rng = SplitMix64::new(seed);
-    let mut all: Vec<usize> = (0..n).collect();
-    let m = m.min(n);
-    for i in 0..m {
-        let j = i + (rng.next_u64() % (n - i) as u64) as usize;
-        all.swap(i, j);
-    }
-    all.truncate(m);
+    let mut all = shuffled_prefix(n, m, |k| rng.next_u64() % k);
+    all.truncate(m.min(n));
     all.sort_unstable();
     all
 }

@@ -477,6 +477,9 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
         "--steps",
         "1",
         "2",
+        "--scales",
+        "1",
+        "0.5",
         "--radius",
         "0.2",
         "--threads",
@@ -487,15 +490,17 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&csv).unwrap();
     let rows: Vec<&str> = text.lines().skip(1).collect();
-    // Per level: 0 passes once, 1 × 1, 1 × 2, and the schedule.
-    assert_eq!(rows.len(), 2 * 4, "{text}");
+    // Per level: 0 passes once, 1 × 1 and 1 × 2 at each patch scale, and the schedule.
+    assert_eq!(rows.len(), 2 * 6, "{text}");
     let chamfer = |r: &str| r.rsplit(',').next().unwrap().parse::<f64>().unwrap();
     assert_eq!(chamfer(rows[0]), 0.0, "a clean cloud left alone: {}", rows[0]);
     assert!(
-        rows[4].contains(",0,1,") && chamfer(rows[4]) > 0.0,
+        rows[6].contains(",0,1,1,") && chamfer(rows[6]) > 0.0,
         "noise is measured: {}",
-        rows[4]
+        rows[6]
     );
+    assert!(rows[10].contains(",1,2,0.5,"), "the smaller patches: {}", rows[10]);
+    assert_ne!(chamfer(rows[10]), chamfer(rows[8]), "they move points otherwise");
     let dragon = tmp.path().join("dragon100k.xyz");
     std::fs::copy(&shape, &dragon).unwrap();
     let o = run(&["bench", "passes", "--shapes", dragon.to_str().unwrap()]);
@@ -605,10 +610,12 @@ fn clean_refuses_bad_input_and_its_own_input_in_one_line() {
         "2 parsecs",
     ]);
     assert_one_line_error(&o, "--memory-limit");
-    for bad in ["0", "1.5", "half"] {
-        let flag = format!("--outlier-radius={bad}");
-        let o = run(&["clean", las.to_str().unwrap(), "-o", out.to_str().unwrap(), &flag]);
-        assert_one_line_error(&o, "--outlier-radius");
+    for name in ["--outlier-radius", "--denoise-radius"] {
+        for bad in ["0", "1.5", "half"] {
+            let flag = format!("{name}={bad}");
+            let o = run(&["clean", las.to_str().unwrap(), "-o", out.to_str().unwrap(), &flag]);
+            assert_one_line_error(&o, name);
+        }
     }
     for bad in ["many", "-2"] {
         let flag = format!("--iterations={bad}");

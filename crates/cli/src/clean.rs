@@ -90,6 +90,10 @@ pub struct CleanArgs {
     /// Outlier network: patch radius as a fraction of --radius [default: the fraction it was trained at]
     #[arg(long)]
     pub outlier_radius: Option<String>,
+    /// Denoiser: patch radius as a fraction of --radius at every noise level [default: the schedule's, which
+    /// grows with the noise around each point]
+    #[arg(long)]
+    pub denoise_radius: Option<String>,
     /// Pass points already classified as noise (class 7 or 18) through untouched and unseen by the networks.
     #[arg(long)]
     pub skip_noise: bool,
@@ -191,7 +195,14 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     settings.threshold = args.threshold;
     settings.coverage = args.coverage;
     settings.outlier_coverage = args.outlier_coverage;
-    settings.outlier_radius = args.outlier_radius.as_deref().map(parse_fraction).transpose()?;
+    settings.outlier_radius = args
+        .outlier_radius
+        .as_deref()
+        .map(|v| parse_fraction("--outlier-radius", v))
+        .transpose()?;
+    if let Some(v) = &args.denoise_radius {
+        settings.set_denoise_scale(parse_fraction("--denoise-radius", v)?);
+    }
     let options = CleanOptions {
         outliers: args.outliers.map(|o| match o {
             OutlierArg::Remove => OutlierMode::Remove,
@@ -274,10 +285,10 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     Ok(())
 }
 
-/// `--outlier-radius`: a fraction in (0, 1].
-fn parse_fraction(v: &str) -> Result<f64> {
+/// `--outlier-radius`, `--denoise-radius`: a fraction in (0, 1].
+pub fn parse_fraction(flag: &str, v: &str) -> Result<f64> {
     match v.parse::<f64>() {
         Ok(f) if f > 0.0 && f <= 1.0 => Ok(f),
-        _ => anyhow::bail!("--outlier-radius {v}: expected a fraction of the radius in (0, 1]"),
+        _ => anyhow::bail!("{flag} {v}: expected a fraction of the radius in (0, 1]"),
     }
 }

@@ -31,6 +31,9 @@ pub struct PassesOptions {
     /// Steps (multiples of the displacement per pass) to try with each count.
     #[arg(long, num_args = 1.., default_values_t = [1.0, 1.5, 2.0, 2.5])]
     pub steps: Vec<f64>,
+    /// Denoiser patch radii to try with each count, fractions of --radius.
+    #[arg(long, num_args = 1.., default_values_t = [1.0])]
+    pub scales: Vec<f64>,
     /// Denoiser: `default` (embedded) or a model directory, or a `.json` network file.
     #[arg(long, default_value = "default")]
     pub model: String,
@@ -66,14 +69,30 @@ pub fn run(o: &PassesOptions) -> Result<()> {
         outliers: None,
         denoise: Some(&net),
     };
-    let grid: Vec<(f64, f64)> = o
-        .passes
+    for &s in &o.scales {
+        crate::clean::parse_fraction("--scales", &s.to_string())?;
+    }
+    let grid: Vec<(f64, f64, f64)> = o
+        .scales
         .iter()
-        .flat_map(|&p| o.steps.iter().map(move |&s| (p, s)))
-        .filter(|&(p, s)| p > 0.0 || s == o.steps[0])
+        .flat_map(|&c| {
+            o.passes
+                .iter()
+                .flat_map(move |&p| o.steps.iter().map(move |&s| (p, s, c)))
+        })
+        .filter(|&(p, s, c)| p > 0.0 || (s == o.steps[0] && c == o.scales[0]))
         .collect();
-    let mut csv = String::from("shape,level,noise_median,noise_p99,passes,step,mean_passes,chamfer\n");
-    let heads: Vec<String> = grid.iter().map(|(p, s)| format!("{p} × {s}")).collect();
+    let mut csv = String::from("shape,level,noise_median,noise_p99,passes,step,scale,mean_passes,chamfer\n");
+    let heads: Vec<String> = grid
+        .iter()
+        .map(|&(p, s, c)| {
+            if c == 1.0 {
+                format!("{p} × {s}")
+            } else {
+                format!("{p} × {s} at {c} r")
+            }
+        })
+        .collect();
     println!(
         "| shape | level % | median (99th pct) σ̂/r | input | {} | auto (mean passes) |",
         heads.join(" | ")
@@ -110,11 +129,11 @@ pub fn run(o: &PassesOptions) -> Result<()> {
                 level * 100.0,
                 chamfer(&noisy)
             );
-            let mut run = |label: &str, step: f64, settings: Settings| -> Result<()> {
+            let mut run = |label: &str, step: f64, scale: f64, settings: Settings| -> Result<()> {
                 let (out, stats) = clean_cloud(&noisy, &networks, &settings)?;
                 let c = chamfer(&out.xyz);
                 let mean = stats.core_passes / noisy.len().max(1) as f64;
-                writeln!(csv, "{name},{level},{median},{p99},{label},{step},{mean},{c}").unwrap();
+                writeln!(csv, "{name},{level},{median},{p99},{label},{step},{scale},{mean},{c}").unwrap();
                 if label == "auto" {
                     write!(line, " {c:.4} ({mean:.2}) |").unwrap();
                 } else {
@@ -127,12 +146,15 @@ pub fn run(o: &PassesOptions) -> Result<()> {
                 s.threads = o.threads;
                 s
             };
-            for &(p, step) in &grid {
+            for &(p, step, scale) in &grid {
                 let mut s = defaults();
                 crate::clean::set_iterations(&mut s, &p.to_string(), step)?;
-                run(&p.to_string(), step, s)?;
+                if scale != 1.0 {
+                    s.set_denoise_scale(scale);
+                }
+                run(&p.to_string(), step, scale, s)?;
             }
-            run("auto", f64::NAN, defaults())?;
+            run("auto", f64::NAN, f64::NAN, defaults())?;
             println!("{line}");
             if let Some(out) = &o.out {
                 std::fs::write(out, &csv).with_context(|| format!("{}", out.display()))?;

@@ -106,7 +106,8 @@ impl Settings {
 /// interpolation between its knots (constant beyond the ends). Each pass moves a point by `step` times its
 /// inflated displacement; a fractional count ends with a partial pass (1.5 passes: one pass, then half of the
 /// second). More and longer passes remove more of heavy noise and roughen light noise (`docs/MODELS.md`), so both
-/// follow the noise.
+/// follow the noise, and so does the denoiser's patch radius ([`Knot::scale`]): a point whose scale lies between
+/// two of the knots' scales gets the blend of the two networks' displacements, weighted linearly.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PassSchedule {
     /// By increasing σ̂ / r.
@@ -122,6 +123,9 @@ pub struct Knot {
     pub passes: f64,
     /// Multiple of the displacement each pass applies (PointCleanNet: 1).
     pub step: f64,
+    /// Radius of the denoiser's patches, a fraction of the run's radius (0 < scale ≤ 1; 1: the run's radius).
+    /// Light noise is removed best in small patches, heavy noise in large ones (`docs/MODELS.md`).
+    pub scale: f64,
 }
 
 /// Points of the local quadric fits behind the noise estimate.
@@ -135,14 +139,28 @@ impl PassSchedule {
                 noise: 0.0,
                 passes,
                 step,
+                scale: 1.0,
             }],
         }
+    }
+
+    /// The same schedule with the denoiser's patches cut at `scale` times the radius at every knot.
+    pub fn with_scale(mut self, scale: f64) -> PassSchedule {
+        for k in &mut self.knots {
+            k.scale = scale;
+        }
+        self
     }
 
     /// The schedule calibrated for the shipped denoiser on its training and validation shapes (`docs/MODELS.md`,
     /// `pointclean bench passes`).
     pub fn calibrated() -> PassSchedule {
-        let knot = |noise, passes, step| Knot { noise, passes, step };
+        let knot = |noise, passes, step| Knot {
+            noise,
+            passes,
+            step,
+            scale: 1.0,
+        };
         PassSchedule {
             knots: vec![
                 knot(0.015, 0.0, 1.0),
@@ -157,28 +175,59 @@ impl PassSchedule {
 
     /// `(passes, step)` for a point whose noise estimate is `noise` radii (no passes where it has none).
     pub fn at(&self, noise: f64) -> (f64, f64) {
-        let k = &self.knots;
-        let clamp = |p: f64, s: f64| (p.max(0.0), s.max(0.0));
-        match (k.first(), k.last()) {
-            (Some(first), Some(last)) if noise.is_finite() => {
-                if noise <= first.noise {
-                    return clamp(first.passes, first.step);
-                }
-                for w in k.windows(2) {
-                    let (a, b) = (w[0], w[1]);
-                    if noise <= b.noise {
-                        let t = if b.noise > a.noise {
-                            (noise - a.noise) / (b.noise - a.noise)
-                        } else {
-                            1.0
-                        };
-                        return clamp(a.passes + t * (b.passes - a.passes), a.step + t * (b.step - a.step));
-                    }
-                }
-                clamp(last.passes, last.step)
-            }
-            _ => (0.0, 1.0),
+        if !noise.is_finite() || self.knots.is_empty() {
+            return (0.0, 1.0);
         }
+        let (p, s) = (
+            self.interpolate(noise, |k| k.passes),
+            self.interpolate(noise, |k| k.step),
+        );
+        (p.max(0.0), s.max(0.0))
+    }
+
+    /// The denoiser's patch radius, a fraction of the run's radius, for a point whose noise estimate is `noise`
+    /// radii (1 where it has none: such a point gets no passes).
+    pub fn scale_at(&self, noise: f64) -> f64 {
+        if !noise.is_finite() || self.knots.is_empty() {
+            return 1.0;
+        }
+        self.interpolate(noise, |k| k.scale).clamp(f64::MIN_POSITIVE, 1.0)
+    }
+
+    /// The patch radii (fractions of the run's radius) the knots name, increasing, without repeats: every
+    /// point's [`scale_at`](Self::scale_at) lies between two neighbours of this list.
+    pub fn scales(&self) -> Vec<f64> {
+        let mut v: Vec<f64> = self
+            .knots
+            .iter()
+            .map(|k| k.scale.clamp(f64::MIN_POSITIVE, 1.0))
+            .collect();
+        if v.is_empty() {
+            v.push(1.0);
+        }
+        v.sort_by(f64::total_cmp);
+        v.dedup();
+        v
+    }
+
+    /// Linear interpolation of `field` between the knots around `noise` (constant past the ends).
+    fn interpolate(&self, noise: f64, field: impl Fn(&Knot) -> f64) -> f64 {
+        let k = &self.knots;
+        if noise <= k[0].noise {
+            return field(&k[0]);
+        }
+        for w in k.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            if noise <= b.noise {
+                let t = if b.noise > a.noise {
+                    (noise - a.noise) / (b.noise - a.noise)
+                } else {
+                    1.0
+                };
+                return field(a) + t * (field(b) - field(a));
+            }
+        }
+        field(&k[k.len() - 1])
     }
 
     /// The most passes any point gets (rounded up): what the halo must allow for.
@@ -211,6 +260,18 @@ impl Settings {
         self.iterations = n.ceil() as usize;
         self.schedule = (n.fract() != 0.0 || step != 1.0).then(|| PassSchedule::constant(n, step));
         Ok(())
+    }
+}
+
+impl Settings {
+    /// Cuts the denoiser's patches at `scale` (in (0, 1]) times the radius at every noise level, keeping the
+    /// passes and steps (fixed passes become a constant schedule).
+    pub fn set_denoise_scale(&mut self, scale: f64) {
+        let schedule = self
+            .schedule
+            .take()
+            .unwrap_or_else(|| PassSchedule::constant(self.iterations as f64, 1.0));
+        self.schedule = Some(schedule.with_scale(scale));
     }
 }
 
@@ -414,17 +475,36 @@ pub fn clean_tile(
         // The noise estimate of a point that moves reads the lists of its neighbours, up to r further out.
         let list_margin = knn_margin + if s.schedule.is_some() { r } else { 0.0 };
         let neighbours = inflation_neighbours(&cloud, &sub_dist, list_margin + eps, s);
-        let (passes, steps): (Vec<f64>, Vec<f64>) = match &s.schedule {
-            None => (vec![reach.passes as f64; members.len()], vec![1.0; members.len()]),
+        // Each point's passes, step and patch scale; the scale as weights over the schedule's distinct scales
+        // (a point between two of them blends the displacements of both).
+        let scales = s.schedule.as_ref().map_or_else(|| vec![1.0], PassSchedule::scales);
+        let m = members.len();
+        let (passes, steps, weights): (Vec<f64>, Vec<f64>, Vec<[f64; 2]>) = match &s.schedule {
+            None => (vec![reach.passes as f64; m], vec![1.0; m], vec![[1.0, 0.0]; m]),
             Some(schedule) => {
                 let noise = noise_estimates(&cloud, &neighbours, &sub_dist, list_margin + eps, knn_margin + eps, s);
-                noise
-                    .iter()
-                    .map(|&v| {
-                        let (p, step) = schedule.at(v / r);
-                        (p.min(reach.passes as f64), step)
-                    })
-                    .unzip()
+                let mut passes = Vec::with_capacity(m);
+                let mut steps = Vec::with_capacity(m);
+                let mut weights = Vec::with_capacity(m);
+                for &v in &noise {
+                    let (p, step) = schedule.at(v / r);
+                    passes.push(p.min(reach.passes as f64));
+                    steps.push(step);
+                    weights.push(scale_weights(&scales, schedule.scale_at(v / r)));
+                }
+                (passes, steps, weights)
+            }
+        };
+        // Weight of scale index `k` for point `i`.
+        let weight = |i: usize, k: usize| -> f64 {
+            let [w, lo] = weights[i];
+            let lo = lo as usize;
+            if k == lo {
+                w
+            } else if k == lo + 1 {
+                1.0 - w
+            } else {
+                0.0
             }
         };
         stats.neighbour_seconds += t.elapsed().as_secs_f64();
@@ -439,53 +519,67 @@ pub fn clean_tile(
             if !moving.contains(&true) {
                 break;
             }
-            // The displacements a pass needs: those of the moving points' inflation neighbours (themselves
-            // included); without a schedule, everything within r of the points that move.
-            let need: Vec<bool> = if s.schedule.is_some() {
-                let mut need = vec![false; cur.len()];
-                for i in (0..cur.len()).filter(|&i| moving[i]) {
-                    need[i] = true;
-                    for &j in neighbours.of(i) {
-                        need[j as usize] = true;
-                    }
-                }
-                need
-            } else {
-                sub_dist.iter().map(|&d| d <= m_out + r + eps).collect()
-            };
-            let d = predict(
-                net,
-                &cloud,
-                &cur,
-                &sub_dist,
-                &need,
-                m_out + r,
-                pass as u64,
-                s,
-                cancel,
-                &mut stats,
-            )?;
-            let t = Instant::now();
-            // In place: a point's new position reads only the displacements, never another point's position.
-            for i in 0..cur.len() {
-                if !moving[i] {
+            // Displacements of the moving points, in file units, each scale's inflated displacement weighted.
+            let mut shift = vec![[0f64; 3]; cur.len()];
+            for (k, &scale) in scales.iter().enumerate() {
+                let uses = |i: usize| moving[i] && weight(i, k) > 0.0;
+                if !(0..cur.len()).any(uses) {
                     continue;
                 }
-                let step = (passes[i] - done).min(1.0) * steps[i];
-                let list = neighbours.of(i);
-                let mut mean = [0f64; 3];
-                for &j in list {
+                // The displacements this scale needs: those of its moving points' inflation neighbours
+                // (themselves included); without a schedule, everything within r of the points that move.
+                let need: Vec<bool> = if s.schedule.is_some() {
+                    let mut need = vec![false; cur.len()];
+                    for i in (0..cur.len()).filter(|&i| uses(i)) {
+                        need[i] = true;
+                        for &j in neighbours.of(i) {
+                            need[j as usize] = true;
+                        }
+                    }
+                    need
+                } else {
+                    sub_dist.iter().map(|&d| d <= m_out + r + eps).collect()
+                };
+                let at_scale = Settings {
+                    radius: r * scale,
+                    ..s.clone()
+                };
+                let d = predict(
+                    net,
+                    &cloud,
+                    &cur,
+                    &sub_dist,
+                    &need,
+                    m_out + r,
+                    pass as u64,
+                    &at_scale,
+                    cancel,
+                    &mut stats,
+                )?;
+                let t = Instant::now();
+                for i in (0..cur.len()).filter(|&i| uses(i)) {
+                    let list = neighbours.of(i);
+                    let mut mean = [0f64; 3];
+                    for &j in list {
+                        for k in 0..3 {
+                            mean[k] += d[j as usize * 3 + k] as f64;
+                        }
+                    }
+                    let inv = 1.0 / list.len().max(1) as f64;
+                    let w = weight(i, k) * r * scale;
                     for k in 0..3 {
-                        mean[k] += d[j as usize * 3 + k] as f64;
+                        shift[i][k] += (d[i * 3 + k] as f64 - mean[k] * inv) * w;
                     }
                 }
-                let inv = 1.0 / list.len().max(1) as f64;
+                stats.neighbour_seconds += t.elapsed().as_secs_f64();
+            }
+            // In place: a point's new position reads only the displacements, never another point's position.
+            for i in (0..cur.len()).filter(|&i| moving[i]) {
+                let step = (passes[i] - done).min(1.0) * steps[i];
                 for k in 0..3 {
-                    let di = d[i * 3 + k] as f64 - mean[k] * inv;
-                    cur[i][k] += di * r * step;
+                    cur[i][k] += shift[i][k] * step;
                 }
             }
-            stats.neighbour_seconds += t.elapsed().as_secs_f64();
         }
         for (j, &i) in members.iter().enumerate() {
             if i < tile.core {
@@ -657,6 +751,22 @@ fn par_map(n: usize, threads: usize, f: impl Fn(usize) -> f64 + Sync) -> Vec<f64
             .collect();
         handles.into_iter().flat_map(|h| h.join().expect("no panic")).collect()
     })
+}
+
+/// A patch scale as `[weight, index]` over the increasing `scales`: `weight` on `scales[index]`, the rest on
+/// `scales[index + 1]` (linear between the two around it, all on an end past it).
+fn scale_weights(scales: &[f64], scale: f64) -> [f64; 2] {
+    let last = scales.len() - 1;
+    if scale <= scales[0] {
+        return [1.0, 0.0];
+    }
+    for lo in 0..last {
+        let (a, b) = (scales[lo], scales[lo + 1]);
+        if scale <= b {
+            return [(b - scale) / (b - a), lo as f64];
+        }
+    }
+    [1.0, last as f64]
 }
 
 /// Is the point with original index `original` a patch centre of `pass` (probability `fraction`)?

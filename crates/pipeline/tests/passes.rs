@@ -30,9 +30,18 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 #[test]
 fn the_schedule_interpolates_between_knots_and_holds_past_the_ends() {
-    let knot = |noise, passes, step| Knot { noise, passes, step };
+    let knot = |noise, passes, step, scale| Knot {
+        noise,
+        passes,
+        step,
+        scale,
+    };
     let s = PassSchedule {
-        knots: vec![knot(1.0, 0.0, 1.0), knot(3.0, 2.0, 1.0), knot(5.0, 4.0, 2.0)],
+        knots: vec![
+            knot(1.0, 0.0, 1.0, 0.4),
+            knot(3.0, 2.0, 1.0, 0.4),
+            knot(5.0, 4.0, 2.0, 1.0),
+        ],
     };
     assert_eq!(s.at(0.0), (0.0, 1.0));
     assert_eq!(s.at(2.0), (1.0, 1.0));
@@ -40,7 +49,13 @@ fn the_schedule_interpolates_between_knots_and_holds_past_the_ends() {
     assert_eq!(s.at(50.0), (4.0, 2.0));
     assert_eq!(s.at(f64::NAN), (0.0, 1.0), "no estimate, no passes");
     assert_eq!(s.max(), 4);
+    assert_eq!((s.scale_at(0.0), s.scale_at(3.0), s.scale_at(9.0)), (0.4, 0.4, 1.0));
+    assert!((s.scale_at(4.0) - 0.7).abs() < 1e-12, "halfway: {}", s.scale_at(4.0));
+    assert_eq!(s.scale_at(f64::NAN), 1.0);
+    assert_eq!(s.scales(), vec![0.4, 1.0]);
     assert_eq!(PassSchedule::constant(1.5, 2.0).at(0.3), (1.5, 2.0));
+    assert_eq!(PassSchedule::constant(1.5, 2.0).scales(), vec![1.0]);
+    assert_eq!(PassSchedule::constant(1.0, 1.0).with_scale(0.5).scale_at(0.2), 0.5);
     assert_eq!(PassSchedule::constant(1.5, 2.0).max(), 2);
 }
 
@@ -79,6 +94,33 @@ fn clean_input_stays_exactly_where_it_is_and_noisy_input_moves() {
     assert!(stats.denoise_patches > 0);
     let moved = out.xyz.iter().zip(&noisy).filter(|(a, b)| a != b).count();
     assert!(moved > noisy.len() * 9 / 10, "{moved} moved");
+}
+
+#[test]
+fn the_denoisers_patches_follow_the_scale() {
+    let net = Network::untrained(&Config::tiny(Stage::Denoise, Head::Dense), 3).unwrap();
+    let networks = Networks {
+        outliers: None,
+        denoise: Some(&net),
+    };
+    let noisy = plane(0.1 * RADIUS, 4);
+    let run = |scale: Option<f64>| {
+        let mut s = Settings::new(RADIUS);
+        s.set_passes("2", 1.0).unwrap();
+        if let Some(scale) = scale {
+            s.set_denoise_scale(scale);
+        }
+        clean_cloud(&noisy, &networks, &s).unwrap().0.xyz
+    };
+    let (full, same, half) = (run(None), run(Some(1.0)), run(Some(0.5)));
+    assert_eq!(full, same, "scale 1 is the run's radius");
+    let moved = half.iter().zip(&noisy).filter(|(a, b)| a != b).count();
+    assert!(moved > noisy.len() * 9 / 10, "{moved} moved at half the radius");
+    let differ = half.iter().zip(&full).filter(|(a, b)| a != b).count();
+    assert!(
+        differ > noisy.len() * 9 / 10,
+        "{differ} differ: smaller patches, other displacements"
+    );
 }
 
 #[test]

@@ -95,15 +95,20 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
     s.sort_by(f64::total_cmp);
     let threshold = s[s.len() / 2] as f32;
     // A pass schedule around the scan's median noise estimate, so that points get anything from 0 to 3 passes,
-    // partial ones included, with steps from 1 to 1.5.
+    // partial ones included, with steps from 1 to 1.5 and patches from 0.5 r to r (blends of the two between).
     let (_, input_points) = read_all(&input).unwrap();
     let m = noise_estimate(&input_points.xyz, 1.5, 2);
     let mut m: Vec<f64> = m.into_iter().filter(|v| !v.is_nan()).collect();
     let mid = m.len() / 2;
     let median = *m.select_nth_unstable_by(mid, f64::total_cmp).1 / 1.5;
-    let knot = |noise, passes, step| Knot { noise, passes, step };
+    let knot = |noise, passes, step, scale| Knot {
+        noise,
+        passes,
+        step,
+        scale,
+    };
     let schedule = PassSchedule {
-        knots: vec![knot(0.5 * median, 0.0, 1.0), knot(1.5 * median, 3.0, 1.5)],
+        knots: vec![knot(0.5 * median, 0.0, 1.0, 0.5), knot(1.5 * median, 3.0, 1.5, 1.0)],
     };
     let options = |threads, tile_size, memory_limit| {
         let mut o = options(threads, tile_size, memory_limit);

@@ -463,30 +463,18 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
     let shape = tmp.path().join("ball.xyz");
     write_sphere(&shape, 3000);
     let csv = tmp.path().join("passes.csv");
-    let o = run(&[
-        "bench",
-        "passes",
-        "--shapes",
-        shape.to_str().unwrap(),
-        "--levels",
-        "0",
-        "0.01",
-        "--passes",
-        "0",
-        "1",
-        "--steps",
-        "1",
-        "2",
-        "--scales",
-        "1",
-        "0.5",
-        "--radius",
-        "0.2",
-        "--threads",
-        "1",
-        "--out",
-        csv.to_str().unwrap(),
-    ]);
+    // Two levels (0 and 1 %) of the sphere, radius 0.2, one thread, and the flags of each run.
+    let bench_passes = |extra: &[&str], out: &Path| {
+        let (shape, out) = (shape.to_str().unwrap(), out.to_str().unwrap());
+        let mut args = vec!["bench", "passes", "--shapes", shape, "--levels", "0", "0.01"];
+        args.extend(["--radius", "0.2", "--threads", "1", "--out", out]);
+        args.extend(extra);
+        run(&args)
+    };
+    let o = bench_passes(
+        &["--passes", "0", "1", "--steps", "1", "2", "--scales", "1", "0.5"],
+        &csv,
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&csv).unwrap();
     let rows: Vec<&str> = text.lines().skip(1).collect();
@@ -501,6 +489,17 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
     );
     assert!(rows[10].contains(",1,2,0.5,"), "the smaller patches: {}", rows[10]);
     assert_ne!(chamfer(rows[10]), chamfer(rows[8]), "they move points otherwise");
+    // A candidate schedule given as knots runs in the `auto` column: one knot is a constant schedule.
+    let knots = tmp.path().join("knots.csv");
+    let o = bench_passes(&["--passes", "0", "--knots", "0:1:2:0.5"], &knots);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&knots).unwrap();
+    let auto = text.lines().last().unwrap();
+    assert!(auto.contains(",auto,"), "{text}");
+    assert_eq!(chamfer(auto), chamfer(rows[10]), "one knot = the fixed 1 × 2 at 0.5 r");
+    for bad in ["0.1:1:1", "0:1:2:1.5", "0:1:0:1", "a:1:1:1"] {
+        assert_one_line_error(&bench_passes(&["--passes", "0", "--knots", bad], &knots), bad);
+    }
     let dragon = tmp.path().join("dragon100k.xyz");
     std::fs::copy(&shape, &dragon).unwrap();
     let o = run(&["bench", "passes", "--shapes", dragon.to_str().unwrap()]);

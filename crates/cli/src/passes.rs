@@ -2,7 +2,8 @@
 //!
 //! For each shape (normalised to a unit diagonal) and noise level: the median noise estimate σ̂ / r the schedule
 //! reads, and the Chamfer measure after denoising with the same count of passes for every point, for each count
-//! asked, and with the schedule itself (`auto`). The best (passes, step) per level against the median σ̂ / r is what
+//! asked (at each denoiser patch radius asked), and with the schedule itself (`auto`, or a candidate given as
+//! `--knots`). The best (passes, step, scale) per level against the median σ̂ / r is what
 //! [`pointclean_pipeline::PassSchedule::calibrated`] interpolates. The paper's test shapes are refused: the
 //! schedule is chosen on training and validation shapes only.
 
@@ -14,7 +15,7 @@ use pointclean_eval::corrupt::{add_gaussian_noise, noise_sigma};
 use pointclean_eval::metrics::cloud_distances;
 use pointclean_eval::quality::load_shape;
 use pointclean_model::Stage;
-use pointclean_pipeline::{clean_cloud, models, noise_estimate, Networks, Settings};
+use pointclean_pipeline::{clean_cloud, models, noise_estimate, Knot, Networks, PassSchedule, Settings};
 
 /// Flags of `pointclean bench passes`.
 #[derive(Debug, clap::Args)]
@@ -34,6 +35,10 @@ pub struct PassesOptions {
     /// Denoiser patch radii to try with each count, fractions of --radius.
     #[arg(long, num_args = 1.., default_values_t = [1.0])]
     pub scales: Vec<f64>,
+    /// The schedule the `auto` column runs, as knots `σ̂/r:passes:step:scale` by increasing σ̂/r (default: the
+    /// calibrated one): how a candidate schedule is checked before it is built in.
+    #[arg(long, num_args = 1..)]
+    pub knots: Vec<String>,
     /// Denoiser: `default` (embedded) or a model directory, or a `.json` network file.
     #[arg(long, default_value = "default")]
     pub model: String,
@@ -51,7 +56,38 @@ pub struct PassesOptions {
     pub out: Option<PathBuf>,
 }
 
+/// One `--knots` value: `σ̂/r:passes:step:scale`.
+fn parse_knot(v: &str) -> Result<Knot> {
+    let f: Vec<f64> = v
+        .split(':')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--knots {v}: expected σ̂/r:passes:step:scale, four numbers"))?;
+    match f[..] {
+        [noise, passes, step, scale]
+            if f.iter().all(|x| x.is_finite())
+                && noise >= 0.0
+                && (0.0..=100.0).contains(&passes)
+                && step > 0.0
+                && scale > 0.0
+                && scale <= 1.0 =>
+        {
+            Ok(Knot {
+                noise,
+                passes,
+                step,
+                scale,
+            })
+        }
+        _ => bail!("--knots {v}: expected σ̂/r:passes:step:scale with σ̂/r ≥ 0, passes 0–100, step > 0, 0 < scale ≤ 1"),
+    }
+}
+
 pub fn run(o: &PassesOptions) -> Result<()> {
+    let knots = o.knots.iter().map(|k| parse_knot(k)).collect::<Result<Vec<Knot>>>()?;
+    if knots.windows(2).any(|w| w[1].noise < w[0].noise) {
+        bail!("--knots: σ̂/r must increase from knot to knot");
+    }
     for s in &o.shapes {
         if crate::training::is_test_shape(s) {
             bail!(
@@ -154,7 +190,13 @@ pub fn run(o: &PassesOptions) -> Result<()> {
                 }
                 run(&p.to_string(), step, scale, s)?;
             }
-            run("auto", f64::NAN, f64::NAN, defaults())?;
+            let mut auto = defaults();
+            if !knots.is_empty() {
+                let schedule = PassSchedule { knots: knots.clone() };
+                auto.iterations = schedule.max();
+                auto.schedule = Some(schedule);
+            }
+            run("auto", f64::NAN, f64::NAN, auto)?;
             println!("{line}");
             if let Some(out) = &o.out {
                 std::fs::write(out, &csv).with_context(|| format!("{}", out.display()))?;

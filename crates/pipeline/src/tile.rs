@@ -152,23 +152,25 @@ impl PassSchedule {
         self
     }
 
-    /// The schedule calibrated for the shipped denoiser on its training and validation shapes (`docs/MODELS.md`,
-    /// `pointclean bench passes`).
+    /// The schedule calibrated for the shipped denoiser on training shapes (`docs/MODELS.md`, `pointclean bench
+    /// passes`): light noise gets three passes in patches of 0.4 r, heavy noise four longer passes in patches that
+    /// grow to the full radius (small patches in heavy noise lose the surface).
     pub fn calibrated() -> PassSchedule {
-        let knot = |noise, passes, step| Knot {
+        let knot = |noise, passes, step, scale| Knot {
             noise,
             passes,
             step,
-            scale: 1.0,
+            scale,
         };
         PassSchedule {
             knots: vec![
-                knot(0.015, 0.0, 1.0),
-                knot(0.028, 2.0, 0.5),
-                knot(0.0445, 2.0, 1.0),
-                knot(0.0605, 3.0, 1.5),
-                knot(0.0695, 4.0, 1.5),
-                knot(0.082, 4.0, 2.5),
+                knot(0.015, 0.0, 1.0, 0.4),
+                knot(0.028, 3.0, 1.0, 0.4),
+                knot(0.043, 3.0, 1.5, 0.4),
+                knot(0.056, 3.0, 1.5, 0.4),
+                knot(0.061, 4.0, 2.0, 0.55),
+                knot(0.070, 4.0, 2.5, 0.85),
+                knot(0.090, 4.0, 2.5, 1.0),
             ],
         }
     }

@@ -287,8 +287,17 @@ pub fn run(args: &CleanArgs) -> Result<()> {
 
 /// `--outlier-radius`, `--denoise-radius`: a fraction in (0, 1].
 pub fn parse_fraction(flag: &str, v: &str) -> Result<f64> {
-    match v.parse::<f64>() {
-        Ok(f) if f > 0.0 && f <= 1.0 => Ok(f),
-        _ => anyhow::bail!("{flag} {v}: expected a fraction of the radius in (0, 1]"),
+    v.parse::<f64>()
+        .map_err(anyhow::Error::from)
+        .and_then(|f| check_fraction(flag, f))
+        .map_err(|_| anyhow::anyhow!("{flag} {v}: expected a fraction of the radius in (0, 1]"))
+}
+
+/// A patch radius as a fraction of the run's: in (0, 1].
+pub fn check_fraction(flag: &str, f: f64) -> Result<f64> {
+    if f > 0.0 && f <= 1.0 {
+        Ok(f)
+    } else {
+        anyhow::bail!("{flag} {f}: expected a fraction of the radius in (0, 1]")
     }
 }

@@ -72,12 +72,7 @@ fn parse_knot(v: &str) -> Result<Knot> {
                 && scale > 0.0
                 && scale <= 1.0 =>
         {
-            Ok(Knot {
-                noise,
-                passes,
-                step,
-                scale,
-            })
+            Ok(Knot::new(noise, passes, step, scale))
         }
         _ => bail!("--knots {v}: expected σ̂/r:passes:step:scale with σ̂/r ≥ 0, passes 0–100, step > 0, 0 < scale ≤ 1"),
     }
@@ -106,7 +101,7 @@ pub fn run(o: &PassesOptions) -> Result<()> {
         denoise: Some(&net),
     };
     for &s in &o.scales {
-        crate::clean::parse_fraction("--scales", &s.to_string())?;
+        crate::clean::check_fraction("--scales", s)?;
     }
     let grid: Vec<(f64, f64, f64)> = o
         .scales
@@ -192,9 +187,7 @@ pub fn run(o: &PassesOptions) -> Result<()> {
             }
             let mut auto = defaults();
             if !knots.is_empty() {
-                let schedule = PassSchedule { knots: knots.clone() };
-                auto.iterations = schedule.max();
-                auto.schedule = Some(schedule);
+                auto.set_schedule(PassSchedule { knots: knots.clone() });
             }
             run("auto", f64::NAN, f64::NAN, auto)?;
             println!("{line}");

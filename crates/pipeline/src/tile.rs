@@ -128,6 +128,18 @@ pub struct Knot {
     pub scale: f64,
 }
 
+impl Knot {
+    /// The knot at `noise` (σ̂ / r): `passes` passes of `step` times the displacement, patches at `scale` r.
+    pub const fn new(noise: f64, passes: f64, step: f64, scale: f64) -> Knot {
+        Knot {
+            noise,
+            passes,
+            step,
+            scale,
+        }
+    }
+}
+
 /// Points of the local quadric fits behind the noise estimate.
 pub const NOISE_NEIGHBOURS: usize = 16;
 
@@ -135,12 +147,7 @@ impl PassSchedule {
     /// The same passes and step for every point.
     pub fn constant(passes: f64, step: f64) -> PassSchedule {
         PassSchedule {
-            knots: vec![Knot {
-                noise: 0.0,
-                passes,
-                step,
-                scale: 1.0,
-            }],
+            knots: vec![Knot::new(0.0, passes, step, 1.0)],
         }
     }
 
@@ -156,12 +163,7 @@ impl PassSchedule {
     /// passes`): light noise gets three passes in patches of 0.4 r, heavy noise four longer passes in patches that
     /// grow to the full radius (small patches in heavy noise lose the surface).
     pub fn calibrated() -> PassSchedule {
-        let knot = |noise, passes, step, scale| Knot {
-            noise,
-            passes,
-            step,
-            scale,
-        };
+        let knot = Knot::new;
         PassSchedule {
             knots: vec![
                 knot(0.015, 0.0, 1.0, 0.4),
@@ -245,9 +247,7 @@ impl Settings {
     pub fn set_passes(&mut self, value: &str, step: f64) -> std::result::Result<(), String> {
         let v = value.trim();
         if v.eq_ignore_ascii_case("auto") {
-            let schedule = PassSchedule::calibrated();
-            self.iterations = schedule.max();
-            self.schedule = Some(schedule);
+            self.set_schedule(PassSchedule::calibrated());
             return Ok(());
         }
         let n: f64 = v
@@ -263,9 +263,13 @@ impl Settings {
         self.schedule = (n.fract() != 0.0 || step != 1.0).then(|| PassSchedule::constant(n, step));
         Ok(())
     }
-}
 
-impl Settings {
+    /// Runs `schedule`, with as many passes as it can give ([`PassSchedule::max`]).
+    pub fn set_schedule(&mut self, schedule: PassSchedule) {
+        self.iterations = schedule.max();
+        self.schedule = Some(schedule);
+    }
+
     /// Cuts the denoiser's patches at `scale` (in (0, 1]) times the radius at every noise level, keeping the
     /// passes and steps (fixed passes become a constant schedule).
     pub fn set_denoise_scale(&mut self, scale: f64) {
@@ -481,8 +485,8 @@ pub fn clean_tile(
         // (a point between two of them blends the displacements of both).
         let scales = s.schedule.as_ref().map_or_else(|| vec![1.0], PassSchedule::scales);
         let m = members.len();
-        let (passes, steps, weights): (Vec<f64>, Vec<f64>, Vec<[f64; 2]>) = match &s.schedule {
-            None => (vec![reach.passes as f64; m], vec![1.0; m], vec![[1.0, 0.0]; m]),
+        let (passes, steps, weights): (Vec<f64>, Vec<f64>, Vec<(usize, f64)>) = match &s.schedule {
+            None => (vec![reach.passes as f64; m], vec![1.0; m], vec![(0, 1.0); m]),
             Some(schedule) => {
                 let noise = noise_estimates(&cloud, &neighbours, &sub_dist, list_margin + eps, knn_margin + eps, s);
                 let mut passes = Vec::with_capacity(m);
@@ -499,8 +503,7 @@ pub fn clean_tile(
         };
         // Weight of scale index `k` for point `i`.
         let weight = |i: usize, k: usize| -> f64 {
-            let [w, lo] = weights[i];
-            let lo = lo as usize;
+            let (lo, w) = weights[i];
             if k == lo {
                 w
             } else if k == lo + 1 {
@@ -755,20 +758,20 @@ fn par_map(n: usize, threads: usize, f: impl Fn(usize) -> f64 + Sync) -> Vec<f64
     })
 }
 
-/// A patch scale as `[weight, index]` over the increasing `scales`: `weight` on `scales[index]`, the rest on
+/// A patch scale as `(index, weight)` over the increasing `scales`: `weight` on `scales[index]`, the rest on
 /// `scales[index + 1]` (linear between the two around it, all on an end past it).
-fn scale_weights(scales: &[f64], scale: f64) -> [f64; 2] {
+fn scale_weights(scales: &[f64], scale: f64) -> (usize, f64) {
     let last = scales.len() - 1;
     if scale <= scales[0] {
-        return [1.0, 0.0];
+        return (0, 1.0);
     }
     for lo in 0..last {
         let (a, b) = (scales[lo], scales[lo + 1]);
         if scale <= b {
-            return [(b - scale) / (b - a), lo as f64];
+            return (lo, (b - scale) / (b - a));
         }
     }
-    [1.0, last as f64]
+    (last, 1.0)
 }
 
 /// Is the point with original index `original` a patch centre of `pass` (probability `fraction`)?

@@ -30,12 +30,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 #[test]
 fn the_schedule_interpolates_between_knots_and_holds_past_the_ends() {
-    let knot = |noise, passes, step, scale| Knot {
-        noise,
-        passes,
-        step,
-        scale,
-    };
+    let knot = Knot::new;
     let s = PassSchedule {
         knots: vec![
             knot(1.0, 0.0, 1.0, 0.4),

@@ -101,12 +101,7 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
     let mut m: Vec<f64> = m.into_iter().filter(|v| !v.is_nan()).collect();
     let mid = m.len() / 2;
     let median = *m.select_nth_unstable_by(mid, f64::total_cmp).1 / 1.5;
-    let knot = |noise, passes, step, scale| Knot {
-        noise,
-        passes,
-        step,
-        scale,
-    };
+    let knot = Knot::new;
     let schedule = PassSchedule {
         knots: vec![knot(0.5 * median, 0.0, 1.0, 0.5), knot(1.5 * median, 3.0, 1.5, 1.0)],
     };

@@ -24,6 +24,23 @@ fn stderr(o: &Output) -> String {
 }
 
 /// A failed run: non-zero exit, exactly one line on stderr naming `needle`.
+/// The JSON report of `clean INPUT --no-denoise EXTRA…` (outliers only), written into `dir`.
+fn outlier_report(input: &Path, dir: &Path, extra: &[&str]) -> serde_json::Value {
+    let (out, report) = (dir.join("cleaned.las"), dir.join("report.json"));
+    let mut args = vec![
+        "clean",
+        input.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--no-denoise",
+    ];
+    args.extend(["--report", report.to_str().unwrap()]);
+    args.extend_from_slice(extra);
+    let o = run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap()
+}
+
 fn assert_one_line_error(o: &Output, needle: &str) {
     assert!(!o.status.success(), "expected failure, got success");
     let err = stderr(o);
@@ -416,24 +433,10 @@ fn train_writes_a_loadable_model_and_refuses_test_shapes() {
     let small = tmp.path().join("run-small/model.json");
     let model: serde_json::Value = serde_json::from_slice(&std::fs::read(&small).unwrap()).unwrap();
     assert_eq!(model["training"]["patch_scale"], 0.4);
-    let report = tmp.path().join("report.json");
-    let cleaned = tmp.path().join("cleaned.las");
     let clean = |extra: &[&str]| {
-        let mut args = vec![
-            "clean",
-            sample.to_str().unwrap(),
-            "-o",
-            cleaned.to_str().unwrap(),
-            "--no-denoise",
-            "--outlier-model",
-            small.to_str().unwrap(),
-            "--report",
-            report.to_str().unwrap(),
-        ];
+        let mut args = vec!["--outlier-model", small.to_str().unwrap()];
         args.extend_from_slice(extra);
-        let o = run(&args);
-        assert!(o.status.success(), "{}", stderr(&o));
-        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        let r = outlier_report(&sample, tmp.path(), &args);
         r["outlier_radius"].as_f64().unwrap() / r["radius"].as_f64().unwrap()
     };
     assert!((clean(&[]) - 0.4).abs() < 1e-9, "the model's fraction by default");
@@ -616,6 +619,11 @@ fn clean_refuses_bad_input_and_its_own_input_in_one_line() {
             assert_one_line_error(&o, name);
         }
     }
+    for bad in ["1", "0.5", "never", "inf"] {
+        let flag = format!("--isolation={bad}");
+        let o = run(&["clean", las.to_str().unwrap(), "-o", out.to_str().unwrap(), &flag]);
+        assert_one_line_error(&o, "--isolation");
+    }
     for bad in ["many", "-2"] {
         let flag = format!("--iterations={bad}");
         let o = run(&["clean", las.to_str().unwrap(), "-o", out.to_str().unwrap(), &flag]);
@@ -685,4 +693,49 @@ fn ctrl_c_stops_clean_and_leaves_neither_output_nor_scratch() {
     assert_one_line_error(&o, "interrupted");
     let left: Vec<_> = std::fs::read_dir(&work).unwrap().collect();
     assert!(left.is_empty(), "left behind: {left:?}");
+}
+
+#[test]
+fn the_isolation_test_adds_flags_to_the_networks_and_off_leaves_them_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let las = tmp.path().join("scan.las");
+    synthetic::write_points(&las, synthetic::noisy_scan_points(6000, 4, 0.05));
+    let flagged = |extra: &[&str]| outlier_report(&las, tmp.path(), extra)["outliers"].as_u64().unwrap();
+    let (off, default, eager) = (
+        flagged(&["--isolation", "off"]),
+        flagged(&[]),
+        flagged(&["--isolation", "1.2"]),
+    );
+    assert!(
+        off <= default && default < eager,
+        "network alone {off}, factor 3 {default}, factor 1.2 {eager}"
+    );
+}
+
+#[test]
+fn bench_quality_runs_the_levels_it_is_given() {
+    let tmp = tempfile::tempdir().unwrap();
+    let shape = tmp.path().join("ball.xyz");
+    write_sphere(&shape, 2000);
+    let out = tmp.path().join("q");
+    let o = run(&[
+        "bench",
+        "quality",
+        "--shapes",
+        shape.to_str().unwrap(),
+        "--skip-ours",
+        "--levels",
+        "0.005",
+        "--outlier-levels",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("quality.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(!rows.is_empty());
+    assert!(
+        rows.iter().all(|r| r.starts_with("denoise,ball,0.005,")),
+        "only the one denoising level, no outlier sets: {rows:?}"
+    );
 }

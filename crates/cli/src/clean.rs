@@ -94,6 +94,10 @@ pub struct CleanArgs {
     /// grows with the noise around each point]
     #[arg(long)]
     pub denoise_radius: Option<String>,
+    /// Outlier stage: also flag points whose 4th neighbour is more than this many times farther than is typical
+    /// around them, or `off` for the network alone [default: 3]
+    #[arg(long)]
+    pub isolation: Option<String>,
     /// Pass points already classified as noise (class 7 or 18) through untouched and unseen by the networks.
     #[arg(long)]
     pub skip_noise: bool,
@@ -200,6 +204,9 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         .as_deref()
         .map(|v| parse_fraction("--outlier-radius", v))
         .transpose()?;
+    if let Some(v) = &args.isolation {
+        settings.isolation = parse_isolation(v)?;
+    }
     if let Some(v) = &args.denoise_radius {
         settings.set_denoise_scale(parse_fraction("--denoise-radius", v)?);
     }
@@ -283,6 +290,17 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         )),
     );
     Ok(())
+}
+
+/// `--isolation`: a factor above 1, or `off`.
+pub fn parse_isolation(v: &str) -> Result<Option<f64>> {
+    if v == "off" {
+        return Ok(None);
+    }
+    match v.parse::<f64>() {
+        Ok(f) if f > 1.0 && f.is_finite() => Ok(Some(f)),
+        _ => anyhow::bail!("--isolation {v}: expected a factor above 1 or `off`"),
+    }
 }
 
 /// `--outlier-radius`, `--denoise-radius`: a fraction in (0, 1].

@@ -345,6 +345,27 @@ pub struct BenchOptions {
     /// directory then needs no denoiser.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub spot: Option<u64>,
+    /// Noise levels of the denoising table, fractions of the diagonal (default: the paper's six; each level's
+    /// noise is drawn as in the full run, so a subset reproduces its rows).
+    #[arg(long, num_args = 0.., value_parser = parse_level)]
+    pub levels: Option<Vec<f64>>,
+    /// Noise levels of the outlier sets (default 0 0.005 0.01); `--outlier-levels` alone leaves the outlier
+    /// sets out.
+    #[arg(long, num_args = 0.., value_parser = parse_level)]
+    pub outlier_levels: Option<Vec<f64>>,
+    /// Our outlier stage's isolation factor, or `off` (as `clean --isolation`) [default: 3]
+    #[arg(long)]
+    pub isolation: Option<String>,
+}
+
+/// A noise level, a fraction of the diagonal in [0, 0.5].
+fn parse_level(v: &str) -> std::result::Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(l) if (0.0..=0.5).contains(&l) => Ok(l),
+        _ => Err(format!(
+            "expected a noise level, a fraction of the diagonal in [0, 0.5], got {v}"
+        )),
+    }
 }
 
 /// Our networks as a quality-bench method: the paper's protocol puts every shape at unit diagonal, so the patch
@@ -385,10 +406,16 @@ impl quality::Cleaner for Ours {
     }
 
     fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Vec<bool> {
+        // The isolation test is cheap: run on the whole cloud, as a whole run does.
+        let isolated = self
+            .settings
+            .isolation
+            .map(|f| pointclean_pipeline::isolated_points(points, self.settings.radius, f, self.settings.threads));
         pointclean_pipeline::outlier_scores_at(points, &self.outliers, &self.settings, which)
             .expect("in-memory scoring of a generated cloud")
             .into_iter()
-            .map(|p| p > self.settings.threshold)
+            .zip(which)
+            .map(|(p, &i)| p > self.settings.threshold || isolated.as_ref().is_some_and(|v| v[i]))
             .collect()
     }
 }
@@ -414,13 +441,19 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         crate::clean::set_iterations(&mut settings, &o.iterations, 1.0)?;
         settings.coverage = o.coverage;
         settings.threads = o.threads;
+        if let Some(v) = &o.isolation {
+            settings.isolation = crate::clean::parse_isolation(v)?;
+        }
         Some(Ours {
-            name: if o.model == "default" && o.iterations == "auto" && o.coverage == 4.0 {
+            name: if o.model == "default" && o.iterations == "auto" && o.coverage == 4.0 && o.isolation.is_none() {
                 "pointcleannet".into()
             } else {
                 format!(
-                    "pointcleannet ({}, {} it, coverage {})",
-                    o.model, o.iterations, o.coverage
+                    "pointcleannet ({}, {} it, coverage {}, isolation {})",
+                    o.model,
+                    o.iterations,
+                    o.coverage,
+                    o.isolation.as_deref().unwrap_or("3")
                 )
             },
             outliers: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Outliers)?,
@@ -441,6 +474,12 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
     if o.quick {
         options.noise_levels = vec![0.0, 0.01];
         options.outlier_noise_levels = vec![0.0];
+    }
+    if let Some(l) = &o.levels {
+        options.noise_levels = l.clone();
+    }
+    if let Some(l) = &o.outlier_levels {
+        options.outlier_noise_levels = l.clone();
     }
     if let Some(m) = o.spot {
         options.spot = Some(m as usize);

@@ -10,9 +10,9 @@
 //!
 //! With the `dense` head a point's prediction is the mean over the patches that contain it, whose centres are a
 //! reproducible random subset of the points (about `coverage` patches per point; a point that no patch drew gets
-//! its own): it reads points within 2r. The `centre` head reads r. Per pass the inflation adds r. So with reaches
-//! ρ_o (outliers) and ρ_d (denoising, + r for inflation) and T passes, core results are exact when the halo is at
-//! least `ρ_o + T·(ρ_d + r)`: [`Reach::halo`]. Each stage is computed only for the points within the margin the
+//! its own): it reads points within 2r. The `centre` head reads r, and so does the outlier stage's isolation
+//! test. Per pass the inflation adds r. So with reaches ρ_o (outliers) and ρ_d (denoising, + r for inflation)
+//! and T passes, core results are exact when the halo is at least `ρ_o + T·(ρ_d + r)`: [`Reach::halo`]. Each stage is computed only for the points within the margin the
 //! later stages need, so the halo costs little beyond loading it.
 //!
 //! Every sum runs in the order of the patch centres' original indices and every random draw is keyed by original
@@ -56,6 +56,9 @@ pub struct Settings {
     /// denoiser's: an outlier a few spacings off the surface stands out in a small ball, `docs/MODELS.md`);
     /// `None`: the fraction the outlier network was trained at ([`Network::patch_scale`]).
     pub outlier_radius: Option<f64>,
+    /// Also flag a point as an outlier when it is isolated: its [`ISOLATION_K`]-th nearest neighbour lies more
+    /// than this many times farther than is typical around it ([`isolated_points`]); `None`: the network alone.
+    pub isolation: Option<f64>,
     /// Inflation: neighbours averaged (PointCleanNet's k = 100), capped at the radius.
     pub inflation_k: usize,
     /// Global seed of the patch draws.
@@ -78,6 +81,7 @@ impl Settings {
             coverage: 4.0,
             outlier_coverage: 16.0,
             outlier_radius: None,
+            isolation: Some(ISOLATION_FACTOR),
             inflation_k: 100,
             seed: 0,
             threads: 1,
@@ -468,6 +472,14 @@ pub fn clean_tile(
                 outlier[i] = pred[i] > s.threshold;
             }
         }
+        if let Some(factor) = s.isolation {
+            let t = Instant::now();
+            let isolated = isolation(&cloud, tile.dist, m1 + eps, r, factor, s.threads);
+            for i in 0..n {
+                outlier[i] |= isolated[i];
+            }
+            stats.neighbour_seconds += t.elapsed().as_secs_f64();
+        }
     }
     let mut pos = tile.xyz[..tile.core].to_vec();
     if let (Some(net), true) = (networks.denoise, reach.passes > 0) {
@@ -743,6 +755,63 @@ fn quadric_residual(points: impl Iterator<Item = [f64; 3]> + Clone) -> f64 {
         })
         .sum();
     (ssr / (local.len() - 6) as f64).sqrt()
+}
+
+/// Neighbour whose distance measures a point's isolation: the 4th (a radius filter that asks for 4
+/// neighbours, the best classic setting on the paper's outlier sets, flags the same points at the right radius).
+pub const ISOLATION_K: usize = 4;
+
+/// Points around a point whose isolation distances give the typical one (their median).
+pub const ISOLATION_REFERENCE: usize = 32;
+
+/// The default [`Settings::isolation`] factor (`docs/MODELS.md`).
+pub const ISOLATION_FACTOR: f64 = 3.0;
+
+/// Which points of a whole cloud are isolated at patch radius `radius`: see [`Settings::isolation`].
+pub fn isolated_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: usize) -> Vec<bool> {
+    let cloud = Cloud::new(xyz.to_vec(), (0..xyz.len() as u64).collect());
+    isolation(&cloud, &vec![0.0; xyz.len()], 0.0, radius, factor, threads)
+}
+
+/// The isolation test of the points within `margin` of the core (false elsewhere), on the cloud's positions.
+///
+/// A point's isolation distance is that of its [`ISOLATION_K`]-th nearest other point, capped at r/2; the
+/// typical distance around it is the median of the isolation distances of its [`ISOLATION_REFERENCE`] nearest
+/// points within r/2 (itself included). It is isolated when its own is more than `factor` times the typical one:
+/// a radius filter whose radius follows the local density, so that it means the same on a dense shape and a
+/// sparse LIDAR tile, and that leaves alone a sparse region whose points are all as far apart (they are the
+/// network's to judge), and points among duplicates (a typical distance of 0). It reads r from a point, within any head's outlier reach.
+fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, threads: usize) -> Vec<bool> {
+    let cap = 0.5 * r;
+    let gap = par_map(dist.len(), threads, |j| {
+        if dist[j] > margin + cap {
+            return f64::NAN;
+        }
+        let (mut scratch, mut near) = (Vec::new(), Vec::new());
+        cloud.knn(&cloud.xyz()[j], ISOLATION_K + 1, Some(cap), &mut scratch, &mut near);
+        if near.len() > ISOLATION_K {
+            near[ISOLATION_K].dist
+        } else {
+            cap
+        }
+    });
+    let flags = par_map(dist.len(), threads, |i| {
+        if dist[i] > margin {
+            return 0.0;
+        }
+        let (mut scratch, mut near) = (Vec::new(), Vec::new());
+        cloud.knn(&cloud.xyz()[i], ISOLATION_REFERENCE, Some(cap), &mut scratch, &mut near);
+        let mut v: Vec<f64> = near.iter().map(|m| gap[m.index as usize]).collect();
+        let mid = (v.len() - 1) / 2;
+        let typical = *v.select_nth_unstable_by(mid, f64::total_cmp).1;
+        // Where most neighbours are duplicates the typical distance is 0 and says nothing: no verdict.
+        if typical > 0.0 && gap[i] > factor * typical {
+            1.0
+        } else {
+            0.0
+        }
+    });
+    flags.into_iter().map(|f| f > 0.5).collect()
 }
 
 /// `f(i)` for `i` in `0..n`, on up to `threads` scoped threads in contiguous blocks.

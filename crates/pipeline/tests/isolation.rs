@@ -1,0 +1,68 @@
+//! The isolation test of the outlier stage: points standing off a surface are flagged whatever the cloud's
+//! density, the surface is not, and a region whose points are all far apart is left to the network.
+
+use pointclean_pipeline::{isolated_points, ISOLATION_FACTOR};
+use pointclean_spatial::SplitMix64;
+
+/// A 120 × 120 grid on z = 0 with spacing `spacing`, then `off` points 4–6 spacings above random grid points.
+fn grid_with_strays(spacing: f64, off: usize, seed: u64) -> Vec<[f64; 3]> {
+    let mut pts: Vec<[f64; 3]> = (0..120 * 120)
+        .map(|i| [(i % 120) as f64 * spacing, (i / 120) as f64 * spacing, 0.0])
+        .collect();
+    let mut rng = SplitMix64::new(seed);
+    for _ in 0..off {
+        let (x, y) = (10.0 + rng.uniform() * 100.0, 10.0 + rng.uniform() * 100.0);
+        let h = 4.0 + 2.0 * rng.uniform();
+        pts.push([x * spacing, y * spacing, h * spacing]);
+    }
+    pts
+}
+
+#[test]
+fn strays_off_a_surface_are_isolated_and_the_surface_is_not() {
+    let pts = grid_with_strays(1.0, 20, 5);
+    let flags = isolated_points(&pts, 14.3, ISOLATION_FACTOR, 2);
+    let grid = 120 * 120;
+    assert_eq!(flags[..grid].iter().filter(|&&f| f).count(), 0, "no grid point flagged");
+    assert!(
+        flags[grid..].iter().all(|&f| f),
+        "every stray flagged: {:?}",
+        &flags[grid..]
+    );
+}
+
+#[test]
+fn the_test_follows_the_density_not_the_units() {
+    let dense = isolated_points(&grid_with_strays(1.0, 20, 9), 14.3, ISOLATION_FACTOR, 1);
+    let sparse = isolated_points(&grid_with_strays(40.0, 20, 9), 14.3 * 40.0, ISOLATION_FACTOR, 2);
+    assert_eq!(dense, sparse);
+}
+
+#[test]
+fn a_region_sparser_than_half_the_radius_is_left_alone() {
+    // Fewer than 4 neighbours within r/2 everywhere: every isolation distance is capped, nothing stands out.
+    let pts = grid_with_strays(1.0, 20, 3);
+    let flags = isolated_points(&pts, 1.5, ISOLATION_FACTOR, 2);
+    assert!(flags.iter().all(|&f| !f));
+}
+
+#[test]
+fn a_larger_factor_flags_fewer_points() {
+    let pts = grid_with_strays(1.0, 40, 4);
+    let count = |f: f64| isolated_points(&pts, 14.3, f, 2).iter().filter(|&&x| x).count();
+    let (low, high) = (count(2.0), count(8.0));
+    assert!(high < low, "factor 8 flags {high}, factor 2 flags {low}");
+}
+
+#[test]
+fn duplicated_points_do_not_make_their_neighbours_isolated() {
+    // Every grid point stored five times (as some scans repeat returns): the typical distance is 0 there.
+    let mut pts: Vec<[f64; 3]> = grid_with_strays(1.0, 0, 1).into_iter().flat_map(|p| [p; 5]).collect();
+    pts.push([60.5, 60.5, 0.0]);
+    let flags = isolated_points(&pts, 14.3, ISOLATION_FACTOR, 2);
+    assert!(
+        flags.iter().all(|&f| !f),
+        "{} flagged",
+        flags.iter().filter(|&&f| f).count()
+    );
+}

@@ -23,7 +23,6 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// A failed run: non-zero exit, exactly one line on stderr naming `needle`.
 /// The JSON report of `clean INPUT --no-denoise EXTRA…` (outliers only), written into `dir`.
 fn outlier_report(input: &Path, dir: &Path, extra: &[&str]) -> serde_json::Value {
     let (out, report) = (dir.join("cleaned.las"), dir.join("report.json"));
@@ -41,6 +40,7 @@ fn outlier_report(input: &Path, dir: &Path, extra: &[&str]) -> serde_json::Value
     serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap()
 }
 
+/// A failed run: non-zero exit, exactly one line on stderr naming `needle`.
 fn assert_one_line_error(o: &Output, needle: &str) {
     assert!(!o.status.success(), "expected failure, got success");
     let err = stderr(o);

@@ -453,7 +453,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
                     o.model,
                     o.iterations,
                     o.coverage,
-                    o.isolation.as_deref().unwrap_or("3")
+                    settings.isolation.map_or("off".into(), |f| f.to_string())
                 )
             },
             outliers: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Outliers)?,

@@ -12,8 +12,9 @@
 //! reproducible random subset of the points (about `coverage` patches per point; a point that no patch drew gets
 //! its own): it reads points within 2r. The `centre` head reads r, and so does the outlier stage's isolation
 //! test. Per pass the inflation adds r. So with reaches ρ_o (outliers) and ρ_d (denoising, + r for inflation)
-//! and T passes, core results are exact when the halo is at least `ρ_o + T·(ρ_d + r)`: [`Reach::halo`]. Each stage is computed only for the points within the margin the
-//! later stages need, so the halo costs little beyond loading it.
+//! and T passes, core results are exact when the halo is at least `ρ_o + T·(ρ_d + r)`: [`Reach::halo`]. Each
+//! stage is computed only for the points within the margin the later stages need, so the halo costs little
+//! beyond loading it.
 //!
 //! Every sum runs in the order of the patch centres' original indices and every random draw is keyed by original
 //! index, so a point's result is the same bits in any tile, with any thread count.
@@ -780,7 +781,8 @@ pub fn isolated_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: usiz
 /// points within r/2 (itself included). It is isolated when its own is more than `factor` times the typical one:
 /// a radius filter whose radius follows the local density, so that it means the same on a dense shape and a
 /// sparse LIDAR tile, and that leaves alone a sparse region whose points are all as far apart (they are the
-/// network's to judge), and points among duplicates (a typical distance of 0). It reads r from a point, within any head's outlier reach.
+/// network's to judge), and points among duplicates (a typical distance of 0). It reads r from a point, within
+/// any head's outlier reach.
 fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, threads: usize) -> Vec<bool> {
     let cap = 0.5 * r;
     let gap = par_map(dist.len(), threads, |j| {
@@ -795,9 +797,9 @@ fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, thre
             cap
         }
     });
-    let flags = par_map(dist.len(), threads, |i| {
+    par_map(dist.len(), threads, |i| {
         if dist[i] > margin {
-            return 0.0;
+            return false;
         }
         let (mut scratch, mut near) = (Vec::new(), Vec::new());
         cloud.knn(&cloud.xyz()[i], ISOLATION_REFERENCE, Some(cap), &mut scratch, &mut near);
@@ -805,23 +807,18 @@ fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, thre
         let mid = (v.len() - 1) / 2;
         let typical = *v.select_nth_unstable_by(mid, f64::total_cmp).1;
         // Where most neighbours are duplicates the typical distance is 0 and says nothing: no verdict.
-        if typical > 0.0 && gap[i] > factor * typical {
-            1.0
-        } else {
-            0.0
-        }
-    });
-    flags.into_iter().map(|f| f > 0.5).collect()
+        typical > 0.0 && gap[i] > factor * typical
+    })
 }
 
 /// `f(i)` for `i` in `0..n`, on up to `threads` scoped threads in contiguous blocks.
-fn par_map(n: usize, threads: usize, f: impl Fn(usize) -> f64 + Sync) -> Vec<f64> {
+fn par_map<T: Send>(n: usize, threads: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
     let block = n.div_ceil(threads.clamp(1, n.max(1))).max(1);
     let f = &f;
     std::thread::scope(|scope| {
         let handles: Vec<_> = (0..n)
             .step_by(block)
-            .map(|start| scope.spawn(move || (start..(start + block).min(n)).map(f).collect::<Vec<f64>>()))
+            .map(|start| scope.spawn(move || (start..(start + block).min(n)).map(f).collect::<Vec<T>>()))
             .collect();
         handles.into_iter().flat_map(|h| h.join().expect("no panic")).collect()
     })

@@ -67,6 +67,15 @@ impl Format {
                 f => Ok(f),
             };
         }
+        if let Some(mesh) = crate::mesh::MeshFormat::from_extension(path) {
+            return Err(Error::UnknownFormat {
+                path: path.to_path_buf(),
+                reason: format!(
+                    "a mesh ({}), not a point cloud: sample points from it first (`pointclean corrupt --sample`)",
+                    format!("{mesh:?}").to_uppercase()
+                ),
+            });
+        }
         if !head.is_empty() && head.iter().all(|&b| b.is_ascii_graphic() || b.is_ascii_whitespace()) {
             return Ok(Format::Xyz);
         }

@@ -467,6 +467,14 @@ fn truncated_and_lying_las_files_are_errors() {
     let fake = tmp.path().join("fake.las");
     std::fs::write(&fake, "1 2 3\n").unwrap();
     assert!(matches!(open_err(&fake), Error::UnknownFormat { .. }));
+    // A mesh is not read as text coordinates: it says what it is.
+    let mesh = tmp.path().join("cup.off");
+    std::fs::write(&mesh, "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n").unwrap();
+    let e = open_err(&mesh);
+    assert!(
+        matches!(e, Error::UnknownFormat { .. }) && e.to_string().contains("a mesh (OFF)"),
+        "{e}"
+    );
 }
 
 fn ply_bytes(header_extra: &str, body: &[u8], encoding: &str, count: usize) -> Vec<u8> {

@@ -500,7 +500,27 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
     let auto = text.lines().last().unwrap();
     assert!(auto.contains(",auto,"), "{text}");
     assert_eq!(chamfer(auto), chamfer(rows[10]), "one knot = the fixed 1 × 2 at 0.5 r");
-    for bad in ["0.1:1:1", "0:1:2:1.5", "0:1:0:1", "a:1:1:1"] {
+    // A fifth number is the jet's weight: 0 is the network alone, a half of the jet moves points otherwise.
+    for (jet, same) in [("0", true), ("0.5", false)] {
+        let o = bench_passes(&["--passes", "0", "--knots", &format!("0:1:2:0.5:{jet}")], &knots);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let text = std::fs::read_to_string(&knots).unwrap();
+        let auto = chamfer(text.lines().last().unwrap());
+        assert_eq!(
+            auto == chamfer(rows[10]),
+            same,
+            "jet {jet}: {auto} against {}",
+            chamfer(rows[10])
+        );
+    }
+    for bad in [
+        "0.1:1:1",
+        "0:1:2:1.5",
+        "0:1:0:1",
+        "a:1:1:1",
+        "0:1:2:0.5:1.5",
+        "0:1:2:0.5:0:1",
+    ] {
         assert_one_line_error(&bench_passes(&["--passes", "0", "--knots", bad], &knots), bad);
     }
     let dragon = tmp.path().join("dragon100k.xyz");

@@ -98,6 +98,9 @@ pub struct CleanArgs {
     /// around them, or `off` for the network alone [default: 3]
     #[arg(long)]
     pub isolation: Option<String>,
+    /// Denoiser: final positions from the network alone, without the local jet blended in at light noise.
+    #[arg(long)]
+    pub no_jet: bool,
     /// Pass points already classified as noise (class 7 or 18) through untouched and unseen by the networks.
     #[arg(long)]
     pub skip_noise: bool,
@@ -209,6 +212,9 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     }
     if let Some(v) = &args.denoise_radius {
         settings.set_denoise_scale(parse_fraction("--denoise-radius", v)?);
+    }
+    if args.no_jet {
+        settings.drop_jet();
     }
     let options = CleanOptions {
         outliers: args.outliers.map(|o| match o {

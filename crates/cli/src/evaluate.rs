@@ -356,6 +356,9 @@ pub struct BenchOptions {
     /// Our outlier stage's isolation factor, or `off` (as `clean --isolation`) [default: 3]
     #[arg(long)]
     pub isolation: Option<String>,
+    /// Our denoiser without the local jet blended in at light noise (as `clean --no-jet`).
+    #[arg(long)]
+    pub no_jet: bool,
 }
 
 /// A noise level, a fraction of the diagonal in [0, 0.5].
@@ -406,7 +409,8 @@ impl quality::Cleaner for Ours {
     }
 
     fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Vec<bool> {
-        // The isolation test is cheap: run on the whole cloud, as a whole run does.
+        // The isolation test is cheap: run on the whole cloud. A whole run tests only the points its network
+        // kept, verdicts a spot check does not have away from its spot points, so this may flag a few fewer.
         let isolated = self
             .settings
             .isolation
@@ -444,16 +448,21 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         if let Some(v) = &o.isolation {
             settings.isolation = crate::clean::parse_isolation(v)?;
         }
+        if o.no_jet {
+            settings.drop_jet();
+        }
+        let default = o.model == "default" && o.iterations == "auto" && o.coverage == 4.0 && o.isolation.is_none();
         Some(Ours {
-            name: if o.model == "default" && o.iterations == "auto" && o.coverage == 4.0 && o.isolation.is_none() {
+            name: if default && !o.no_jet {
                 "pointcleannet".into()
             } else {
                 format!(
-                    "pointcleannet ({}, {} it, coverage {}, isolation {})",
+                    "pointcleannet ({}, {} it, coverage {}, isolation {}{})",
                     o.model,
                     o.iterations,
                     o.coverage,
-                    settings.isolation.map_or("off".into(), |f| f.to_string())
+                    settings.isolation.map_or("off".into(), |f| f.to_string()),
+                    if o.no_jet { ", no jet" } else { "" }
                 )
             },
             outliers: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Outliers)?,

@@ -35,8 +35,9 @@ pub struct PassesOptions {
     /// Denoiser patch radii to try with each count, fractions of --radius.
     #[arg(long, num_args = 1.., default_values_t = [1.0])]
     pub scales: Vec<f64>,
-    /// The schedule the `auto` column runs, as knots `σ̂/r:passes:step:scale` by increasing σ̂/r (default: the
-    /// calibrated one): how a candidate schedule is checked before it is built in.
+    /// The schedule the `auto` column runs, as knots `σ̂/r:passes:step:scale[:jet]` by increasing σ̂/r (default:
+    /// the calibrated one; jet: the weight of the local jet in the final position, default 0): how a candidate
+    /// schedule is checked before it is built in.
     #[arg(long, num_args = 1..)]
     pub knots: Vec<String>,
     /// Denoiser: `default` (embedded) or a model directory, or a `.json` network file.
@@ -56,13 +57,17 @@ pub struct PassesOptions {
     pub out: Option<PathBuf>,
 }
 
-/// One `--knots` value: `σ̂/r:passes:step:scale`.
+/// One `--knots` value: `σ̂/r:passes:step:scale[:jet]`.
 fn parse_knot(v: &str) -> Result<Knot> {
     let f: Vec<f64> = v
         .split(':')
         .map(|x| x.trim().parse::<f64>())
         .collect::<std::result::Result<_, _>>()
-        .map_err(|_| anyhow::anyhow!("--knots {v}: expected σ̂/r:passes:step:scale, four numbers"))?;
+        .map_err(|_| anyhow::anyhow!("--knots {v}: expected σ̂/r:passes:step:scale[:jet], four or five numbers"))?;
+    let (jet, f) = match f[..] {
+        [noise, passes, step, scale, jet] => (jet, vec![noise, passes, step, scale]),
+        _ => (0.0, f),
+    };
     match f[..] {
         [noise, passes, step, scale]
             if f.iter().all(|x| x.is_finite())
@@ -70,11 +75,15 @@ fn parse_knot(v: &str) -> Result<Knot> {
                 && (0.0..=100.0).contains(&passes)
                 && step > 0.0
                 && scale > 0.0
-                && scale <= 1.0 =>
+                && scale <= 1.0
+                && (0.0..=1.0).contains(&jet) =>
         {
-            Ok(Knot::new(noise, passes, step, scale))
+            Ok(Knot::new(noise, passes, step, scale).with_jet(jet))
         }
-        _ => bail!("--knots {v}: expected σ̂/r:passes:step:scale with σ̂/r ≥ 0, passes 0–100, step > 0, 0 < scale ≤ 1"),
+        _ => bail!(
+            "--knots {v}: expected σ̂/r:passes:step:scale[:jet] with σ̂/r ≥ 0, passes 0–100, step > 0, 0 < scale ≤ 1, \
+             0 ≤ jet ≤ 1"
+        ),
     }
 }
 

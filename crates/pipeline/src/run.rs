@@ -445,7 +445,7 @@ pub fn clean_file(
         report.radius = choice.radius;
         report.radius_reason = choice.reason.clone();
         report.outlier_radius = networks.outliers.map_or(0.0, |n| settings.outlier_patch_radius(n));
-        let reach = Reach::of(networks, settings.iterations);
+        let reach = Reach::of(networks, &settings);
         let halo = reach.halo(choice.radius) * (1.0 + 1e-6) + choice.radius * 1e-6;
         report.halo = halo;
         let threads = options.threads.max(1);

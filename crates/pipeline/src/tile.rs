@@ -10,8 +10,8 @@
 //!
 //! With the `dense` head a point's prediction is the mean over the patches that contain it, whose centres are a
 //! reproducible random subset of the points (about `coverage` patches per point; a point that no patch drew gets
-//! its own): it reads points within 2r. The `centre` head reads r, and so does the outlier stage's isolation
-//! test. Per pass the inflation adds r. So with reaches ρ_o (outliers) and ρ_d (denoising, + r for inflation)
+//! its own): it reads points within 2r. The `centre` head reads r. The outlier stage's isolation test runs among
+//! the points the network kept and reads r, so it adds r to the outlier reach. Per pass the inflation adds r. So with reaches ρ_o (outliers) and ρ_d (denoising, + r for inflation)
 //! and T passes, core results are exact when the halo is at least `ρ_o + T·(ρ_d + r)`: [`Reach::halo`]. Each
 //! stage is computed only for the points within the margin the later stages need, so the halo costs little
 //! beyond loading it.
@@ -57,8 +57,9 @@ pub struct Settings {
     /// denoiser's: an outlier a few spacings off the surface stands out in a small ball, `docs/MODELS.md`);
     /// `None`: the fraction the outlier network was trained at ([`Network::patch_scale`]).
     pub outlier_radius: Option<f64>,
-    /// Also flag a point as an outlier when it is isolated: its [`ISOLATION_K`]-th nearest neighbour lies more
-    /// than this many times farther than is typical around it ([`isolated_points`]); `None`: the network alone.
+    /// Also flag a point as an outlier when it is isolated among the points the network kept: its
+    /// [`ISOLATION_K`]-th nearest neighbour lies more than this many times farther than is typical around it
+    /// ([`isolated_points`]); `None`: the network alone.
     pub isolation: Option<f64>,
     /// Inflation: neighbours averaged (PointCleanNet's k = 100), capped at the radius.
     pub inflation_k: usize,
@@ -131,6 +132,10 @@ pub struct Knot {
     /// Radius of the denoiser's patches, a fraction of the run's radius (0 < scale ≤ 1; 1: the run's radius).
     /// Light noise is removed best in small patches, heavy noise in large ones (`docs/MODELS.md`).
     pub scale: f64,
+    /// Weight (0–1) of the point's projection onto the local jet of the input ([`JET_NEIGHBOURS`] nearest
+    /// points, a degree-2 height field) in its final position, the rest being the network's: at light noise
+    /// the mean of the two is better than either (`docs/MODELS.md`). 0: the network's alone.
+    pub jet: f64,
 }
 
 impl Knot {
@@ -141,12 +146,22 @@ impl Knot {
             passes,
             step,
             scale,
+            jet: 0.0,
         }
+    }
+
+    /// The same knot with weight `jet` on the local jet's position.
+    pub const fn with_jet(mut self, jet: f64) -> Knot {
+        self.jet = jet;
+        self
     }
 }
 
 /// Points of the local quadric fits behind the noise estimate.
 pub const NOISE_NEIGHBOURS: usize = 16;
+
+/// Points of the local jet a [`Knot::jet`] blends in (the nearest, within the radius, on input positions).
+pub const JET_NEIGHBOURS: usize = 32;
 
 impl PassSchedule {
     /// The same passes and step for every point.
@@ -165,15 +180,19 @@ impl PassSchedule {
     }
 
     /// The schedule calibrated for the shipped denoiser on training shapes (`docs/MODELS.md`, `pointclean bench
-    /// passes`): light noise gets three passes in patches of 0.4 r, heavy noise four longer passes in patches that
-    /// grow to the full radius (small patches in heavy noise lose the surface).
+    /// passes`): light noise gets three passes in patches of 0.4 r, its final positions halfway to the local jet;
+    /// heavy noise four longer passes in patches that grow to the full radius (small patches in heavy noise lose
+    /// the surface), the network's positions alone.
     pub fn calibrated() -> PassSchedule {
         let knot = Knot::new;
         PassSchedule {
             knots: vec![
                 knot(0.015, 0.0, 1.0, 0.4),
-                knot(0.028, 3.0, 1.0, 0.4),
-                knot(0.043, 3.0, 1.5, 0.4),
+                // On the line from the knot before to the next (the same passes): where the jet starts.
+                knot(0.020, 15.0 / 13.0, 1.0, 0.4),
+                knot(0.028, 3.0, 1.0, 0.4).with_jet(0.5),
+                knot(0.043, 3.0, 1.5, 0.4).with_jet(0.5),
+                knot(0.050, 3.0, 1.5, 0.4),
                 knot(0.056, 3.0, 1.5, 0.4),
                 knot(0.061, 4.0, 2.0, 0.55),
                 knot(0.070, 4.0, 2.5, 0.85),
@@ -192,6 +211,15 @@ impl PassSchedule {
             self.interpolate(noise, |k| k.step),
         );
         (p.max(0.0), s.max(0.0))
+    }
+
+    /// The weight of the local jet in the final position of a point whose noise estimate is `noise` radii (0
+    /// where it has none).
+    pub fn jet_at(&self, noise: f64) -> f64 {
+        if !noise.is_finite() || self.knots.is_empty() {
+            return 0.0;
+        }
+        self.interpolate(noise, |k| k.jet).clamp(0.0, 1.0)
     }
 
     /// The denoiser's patch radius, a fraction of the run's radius, for a point whose noise estimate is `noise`
@@ -239,9 +267,12 @@ impl PassSchedule {
         field(&k[k.len() - 1])
     }
 
-    /// The most passes any point gets (rounded up): what the halo must allow for.
+    /// The most passes any point gets (rounded up), at least 1 where a knot blends in the jet (which reads r, as
+    /// a pass does): what the halo must allow for.
     pub fn max(&self) -> usize {
-        self.knots.iter().map(|k| k.passes).fold(0.0, f64::max).ceil() as usize
+        let passes = self.knots.iter().map(|k| k.passes).fold(0.0, f64::max).ceil() as usize;
+        let jet = self.knots.iter().any(|k| k.jet > 0.0);
+        passes.max(jet as usize)
     }
 }
 
@@ -275,6 +306,15 @@ impl Settings {
         self.schedule = Some(schedule);
     }
 
+    /// Final positions from the denoiser alone: no knot blends in the local jet ([`Knot::jet`]).
+    pub fn drop_jet(&mut self) {
+        if let Some(schedule) = &mut self.schedule {
+            for k in &mut schedule.knots {
+                k.jet = 0.0;
+            }
+        }
+    }
+
     /// Cuts the denoiser's patches at `scale` (in (0, 1]) times the radius at every noise level, keeping the
     /// passes and steps (fixed passes become a constant schedule).
     pub fn set_denoise_scale(&mut self, scale: f64) {
@@ -305,11 +345,15 @@ fn head_reach(head: Head) -> f64 {
 }
 
 impl Reach {
-    /// The reach of `networks` run with `iterations` passes.
-    pub fn of(networks: &Networks, iterations: usize) -> Reach {
-        let passes = if networks.denoise.is_some() { iterations } else { 0 };
+    /// The reach of `networks` run with settings `s` (its passes and whether the isolation test runs).
+    pub fn of(networks: &Networks, s: &Settings) -> Reach {
+        let passes = if networks.denoise.is_some() { s.iterations } else { 0 };
+        // The isolation test reads the network's verdicts up to r out, each of which reads the head's reach.
+        let isolation = if s.isolation.is_some() { 1.0 } else { 0.0 };
         Reach {
-            outliers: networks.outliers.map_or(0.0, |n| head_reach(n.config().head)),
+            outliers: networks
+                .outliers
+                .map_or(0.0, |n| head_reach(n.config().head) + isolation),
             pass: networks.denoise.map_or(0.0, |n| head_reach(n.config().head) + 1.0),
             passes,
         }
@@ -439,7 +483,7 @@ pub fn clean_tile(
 ) -> Result<(Cleaned, TileStats)> {
     let n = tile.xyz.len();
     let r = s.radius;
-    let reach = Reach::of(networks, s.iterations);
+    let reach = Reach::of(networks, s);
     let eps = 1e-9 * r;
     let mut stats = TileStats {
         points: n,
@@ -454,14 +498,16 @@ pub fn clean_tile(
         let t = Instant::now();
         let cloud = Cloud::new(tile.xyz.to_vec(), tile.original.to_vec());
         stats.neighbour_seconds += t.elapsed().as_secs_f64();
-        let need: Vec<bool> = tile.dist.iter().map(|&d| d <= m1 + eps).collect();
+        // The isolation test of a point within m1 reads the network's verdicts up to r further out.
+        let m_net = m1 + if s.isolation.is_some() { r } else { 0.0 };
+        let need: Vec<bool> = tile.dist.iter().map(|&d| d <= m_net + eps).collect();
         let pred = predict(
             net,
             &cloud,
             tile.xyz,
             tile.dist,
             &need,
-            m1,
+            m_net,
             0,
             &s.outlier_pass(net),
             cancel,
@@ -475,9 +521,16 @@ pub fn clean_tile(
         }
         if let Some(factor) = s.isolation {
             let t = Instant::now();
-            let isolated = isolation(&cloud, tile.dist, m1 + eps, r, factor, s.threads);
-            for i in 0..n {
-                outlier[i] |= isolated[i];
+            // Among the points the network kept: the outliers it found no longer crowd the ones it missed.
+            let kept: Vec<usize> = (0..n).filter(|&i| need[i] && !outlier[i]).collect();
+            let sub = Cloud::new(
+                kept.iter().map(|&i| tile.xyz[i]).collect(),
+                kept.iter().map(|&i| tile.original[i]).collect(),
+            );
+            let sub_dist: Vec<f64> = kept.iter().map(|&i| tile.dist[i]).collect();
+            let isolated = isolation(&sub, &sub_dist, m1 + eps, r, factor, s.threads);
+            for (k, &i) in kept.iter().enumerate() {
+                outlier[i] |= isolated[k];
             }
             stats.neighbour_seconds += t.elapsed().as_secs_f64();
         }
@@ -498,6 +551,7 @@ pub fn clean_tile(
         // (a point between two of them blends the displacements of both).
         let scales = s.schedule.as_ref().map_or_else(|| vec![1.0], PassSchedule::scales);
         let m = members.len();
+        let mut jets = vec![0.0; m];
         let (passes, steps, weights): (Vec<f64>, Vec<f64>, Vec<(usize, f64)>) = match &s.schedule {
             None => (vec![reach.passes as f64; m], vec![1.0; m], vec![(0, 1.0); m]),
             Some(schedule) => {
@@ -505,7 +559,8 @@ pub fn clean_tile(
                 let mut passes = Vec::with_capacity(m);
                 let mut steps = Vec::with_capacity(m);
                 let mut weights = Vec::with_capacity(m);
-                for &v in &noise {
+                for (j, &v) in noise.iter().enumerate() {
+                    jets[j] = schedule.jet_at(v / r);
                     let (p, step) = schedule.at(v / r);
                     passes.push(p.min(reach.passes as f64));
                     steps.push(step);
@@ -603,6 +658,15 @@ pub fn clean_tile(
             if i < tile.core {
                 pos[i] = cur[j];
                 stats.core_passes += passes[j];
+                let w = jets[j];
+                if w > 0.0 {
+                    // The local jet of the input positions around the point, within r: exact in any tile.
+                    let xyz = cloud.xyz();
+                    let list = neighbours.of(j);
+                    let near = &list[..list.len().min(JET_NEIGHBOURS)];
+                    let jet = HeightField::<JET_NEIGHBOURS>::fit(near.iter().map(|&m| xyz[m as usize])).project(xyz[j]);
+                    pos[i] = [0, 1, 2].map(|k| (1.0 - w) * cur[j][k] + w * jet[k]);
+                }
             }
         }
     }
@@ -713,49 +777,95 @@ fn noise_estimates(cloud: &Cloud, lists: &Lists, dist: &[f64], fit_margin: f64, 
     })
 }
 
-/// RMS residual of the least-squares height field w = a u² + b uv + c v² + d u + e v + f over `points`, in the
-/// frame of their covariance (w along the smallest eigenvector), with n − 6 degrees of freedom: noise, without
-/// the curvature a plane fit would also count. Falls back to the plane's RMS residual when the fit is singular
-/// or the points too few.
+/// RMS residual of the least-squares height field through `points` ([`HeightField`]), with n − 6 degrees of
+/// freedom: noise, without the curvature a plane fit would also count. Falls back to the plane's RMS residual
+/// when the fit is singular or the points too few.
 fn quadric_residual(points: impl Iterator<Item = [f64; 3]> + Clone) -> f64 {
-    let (cov, c) = covariance(points.clone());
-    let (values, vectors) = sym_eigen3(cov);
-    let plane = values[0].max(0.0).sqrt();
-    // On the stack: this runs once per point of a tile.
-    let mut buf = [[0.0; 3]; NOISE_NEIGHBOURS];
-    let mut n = 0;
-    for p in points.take(NOISE_NEIGHBOURS) {
-        let d = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
-        let along = |v: &[f64; 3]| d[0] * v[0] + d[1] * v[1] + d[2] * v[2];
-        buf[n] = [along(&vectors[2]), along(&vectors[1]), along(&vectors[0])];
-        n += 1;
-    }
-    let local = &buf[..n];
-    if local.len() < 10 {
-        return plane;
-    }
-    let basis = |p: &[f64; 3]| [p[0] * p[0], p[0] * p[1], p[1] * p[1], p[0], p[1], 1.0];
-    let mut a = [[0.0; 6]; 6];
-    let mut b = [0.0; 6];
-    for p in local {
-        let f = basis(p);
-        for i in 0..6 {
-            for j in 0..6 {
-                a[i][j] += f[i] * f[j];
-            }
-            b[i] += f[i] * p[2];
+    HeightField::<NOISE_NEIGHBOURS>::fit(points).residual()
+}
+
+/// The least-squares height field w = a u² + b uv + c v² + d u + e v + f through up to `N` points, in the frame
+/// of their covariance (u, v along the two largest eigenvectors, w along the smallest): a local jet of degree 2.
+struct HeightField<const N: usize> {
+    centre: [f64; 3],
+    /// Eigenvectors by increasing eigenvalue: `frame[0]` is the normal.
+    frame: [[f64; 3]; 3],
+    /// RMS distance of the points from their plane.
+    plane: f64,
+    /// The points in the frame (u, v, w), on the stack: this runs once per point of a tile.
+    local: [[f64; 3]; N],
+    len: usize,
+    /// `None`: fewer than 10 points, or a singular fit.
+    coef: Option<[f64; 6]>,
+}
+
+impl<const N: usize> HeightField<N> {
+    fn fit(points: impl Iterator<Item = [f64; 3]> + Clone) -> Self {
+        let (cov, centre) = covariance(points.clone());
+        let (values, frame) = sym_eigen3(cov);
+        let mut f = HeightField {
+            centre,
+            frame,
+            plane: values[0].max(0.0).sqrt(),
+            local: [[0.0; 3]; N],
+            len: 0,
+            coef: None,
+        };
+        for p in points.take(N) {
+            f.local[f.len] = f.to_local(p);
+            f.len += 1;
         }
+        if f.len < 10 {
+            return f;
+        }
+        let mut a = [[0.0; 6]; 6];
+        let mut b = [0.0; 6];
+        for p in &f.local[..f.len] {
+            let x = Self::basis(p);
+            for i in 0..6 {
+                for j in 0..6 {
+                    a[i][j] += x[i] * x[j];
+                }
+                b[i] += x[i] * p[2];
+            }
+        }
+        f.coef = solve(a, b);
+        f
     }
-    let Some(x) = solve(a, b) else { return plane };
-    let ssr: f64 = local
-        .iter()
-        .map(|p| {
-            let f = basis(p);
-            let w: f64 = (0..6).map(|i| f[i] * x[i]).sum();
-            (p[2] - w) * (p[2] - w)
+
+    fn basis(p: &[f64; 3]) -> [f64; 6] {
+        [p[0] * p[0], p[0] * p[1], p[1] * p[1], p[0], p[1], 1.0]
+    }
+
+    fn to_local(&self, p: [f64; 3]) -> [f64; 3] {
+        let d = [p[0] - self.centre[0], p[1] - self.centre[1], p[2] - self.centre[2]];
+        let along = |v: &[f64; 3]| d[0] * v[0] + d[1] * v[1] + d[2] * v[2];
+        [along(&self.frame[2]), along(&self.frame[1]), along(&self.frame[0])]
+    }
+
+    /// The fitted height at `p`'s (u, v) (0, the plane, without a fit).
+    fn height(&self, p: &[f64; 3]) -> f64 {
+        self.coef.map_or(0.0, |x| {
+            let f = Self::basis(p);
+            (0..6).map(|i| f[i] * x[i]).sum()
         })
-        .sum();
-    (ssr / (local.len() - 6) as f64).sqrt()
+    }
+
+    fn residual(&self) -> f64 {
+        if self.coef.is_none() {
+            return self.plane;
+        }
+        let local = &self.local[..self.len];
+        let ssr: f64 = local.iter().map(|p| (p[2] - self.height(p)).powi(2)).sum();
+        (ssr / (local.len() - 6) as f64).sqrt()
+    }
+
+    /// `p` moved along the normal onto the fitted surface.
+    fn project(&self, p: [f64; 3]) -> [f64; 3] {
+        let l = self.to_local(p);
+        let t = self.height(&l) - l[2];
+        [0, 1, 2].map(|k| p[k] + t * self.frame[0][k])
+    }
 }
 
 /// Neighbour whose distance measures a point's isolation: the 4th (a radius filter that asks for 4
@@ -768,7 +878,8 @@ pub const ISOLATION_REFERENCE: usize = 32;
 /// The default [`Settings::isolation`] factor (`docs/MODELS.md`).
 pub const ISOLATION_FACTOR: f64 = 3.0;
 
-/// Which points of a whole cloud are isolated at patch radius `radius`: see [`Settings::isolation`].
+/// Which points of a whole cloud are isolated at patch radius `radius`: see [`Settings::isolation`]. A run tests
+/// the points its network kept, so its flags are the network's plus this function's on those points.
 pub fn isolated_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: usize) -> Vec<bool> {
     let cloud = Cloud::new(xyz.to_vec(), (0..xyz.len() as u64).collect());
     isolation(&cloud, &vec![0.0; xyz.len()], 0.0, radius, factor, threads)

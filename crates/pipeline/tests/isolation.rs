@@ -66,3 +66,40 @@ fn duplicated_points_do_not_make_their_neighbours_isolated() {
         flags.iter().filter(|&&f| f).count()
     );
 }
+
+#[test]
+fn a_run_tests_isolation_among_the_points_its_network_kept() {
+    use pointclean_model::{Config, Head, Stage};
+    use pointclean_pipeline::{clean_cloud, Network, Networks, Settings};
+    // Strays, and a clump of them close together: among all points the clump's members have near neighbours.
+    let mut pts = grid_with_strays(1.0, 30, 8);
+    let mut rng = SplitMix64::new(2);
+    for _ in 0..12 {
+        pts.push([60.0 + rng.uniform(), 60.0 + rng.uniform(), 5.0 + rng.uniform()]);
+    }
+    let net = Network::untrained(&Config::tiny(Stage::Outliers, Head::Dense), 4).unwrap();
+    let nets = Networks {
+        outliers: Some(&net),
+        denoise: None,
+    };
+    let mut s = Settings::new(14.3);
+    s.isolation = None;
+    // An untrained network's verdicts: the fifth of the points it scores highest.
+    let (alone, _) = clean_cloud(&pts, &nets, &s).unwrap();
+    let mut scores = alone.score.clone();
+    scores.sort_by(f32::total_cmp);
+    s.threshold = scores[scores.len() * 4 / 5];
+    let (alone, _) = clean_cloud(&pts, &nets, &s).unwrap();
+    let found = alone.outlier.iter().filter(|&&f| f).count();
+    assert!(found > 0 && found < pts.len(), "the network flags some points: {found}");
+    s.isolation = Some(ISOLATION_FACTOR);
+    let (run, _) = clean_cloud(&pts, &nets, &s).unwrap();
+    let kept: Vec<usize> = (0..pts.len()).filter(|&i| !alone.outlier[i]).collect();
+    let sub: Vec<[f64; 3]> = kept.iter().map(|&i| pts[i]).collect();
+    let mut expected = alone.outlier.clone();
+    for (k, f) in isolated_points(&sub, 14.3, ISOLATION_FACTOR, 2).into_iter().enumerate() {
+        expected[kept[k]] |= f;
+    }
+    assert_eq!(run.outlier, expected);
+    assert_eq!(run.score, alone.score, "the score stays the network's");
+}

@@ -1,5 +1,6 @@
 //! The noise-adaptive pass schedule: the estimate follows the noise, clean input is left exactly where it is (and
-//! costs no denoiser work), noisy input moves, and `--iterations` values parse.
+//! costs no denoiser work), noisy input moves, the local jet blends in where the schedule asks, and
+//! `--iterations` values parse.
 
 use pointclean_model::{Config, Head, Stage};
 use pointclean_pipeline::{
@@ -89,6 +90,40 @@ fn clean_input_stays_exactly_where_it_is_and_noisy_input_moves() {
     assert!(stats.denoise_patches > 0);
     let moved = out.xyz.iter().zip(&noisy).filter(|(a, b)| a != b).count();
     assert!(moved > noisy.len() * 9 / 10, "{moved} moved");
+}
+
+#[test]
+fn the_local_jet_blends_into_the_networks_positions_by_its_weight() {
+    let net = Network::untrained(&Config::tiny(Stage::Denoise, Head::Dense), 3).unwrap();
+    let networks = Networks {
+        outliers: None,
+        denoise: Some(&net),
+    };
+    let noisy = plane(0.05 * RADIUS, 6);
+    let run = |passes: f64, jet: f64| {
+        let mut s = Settings::new(RADIUS);
+        s.set_schedule(PassSchedule {
+            knots: vec![Knot::new(0.0, passes, 1.0, 1.0).with_jet(jet)],
+        });
+        clean_cloud(&noisy, &networks, &s).unwrap().0.xyz
+    };
+    let rms = |xyz: &[[f64; 3]]| (xyz.iter().map(|p| p[2] * p[2]).sum::<f64>() / xyz.len() as f64).sqrt();
+    // The jet alone: every point on a quadric through its 32 nearest, nearly the plane itself.
+    let jet = run(0.0, 1.0);
+    assert!(rms(&jet) < 0.4 * rms(&noisy), "{} against {}", rms(&jet), rms(&noisy));
+    let mut s = Settings::new(RADIUS);
+    let light = |s: &Settings| s.schedule.as_ref().unwrap().jet_at(0.035);
+    assert!(light(&s) > 0.0, "the default blends the jet in at light noise");
+    s.drop_jet();
+    assert_eq!(light(&s), 0.0, "--no-jet");
+    // Half of each: the midpoint of the network's positions and the jet's.
+    let (network, half) = (run(2.0, 0.0), run(2.0, 0.5));
+    assert_eq!(run(0.0, 0.0), noisy, "no passes, no jet: nothing moves");
+    for ((h, n), j) in half.iter().zip(&network).zip(&jet) {
+        for k in 0..3 {
+            assert!((h[k] - 0.5 * (n[k] + j[k])).abs() < 1e-9, "{h:?} from {n:?} and {j:?}");
+        }
+    }
 }
 
 #[test]

@@ -95,7 +95,8 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
     s.sort_by(f64::total_cmp);
     let threshold = s[s.len() / 2] as f32;
     // A pass schedule around the scan's median noise estimate, so that points get anything from 0 to 3 passes,
-    // partial ones included, with steps from 1 to 1.5 and patches from 0.5 r to r (blends of the two between).
+    // partial ones included, with steps from 1 to 1.5 and patches from 0.5 r to r (blends of the two between),
+    // and from none to half of the local jet in their final position.
     let (_, input_points) = read_all(&input).unwrap();
     let m = noise_estimate(&input_points.xyz, 1.5, 2);
     let mut m: Vec<f64> = m.into_iter().filter(|v| !v.is_nan()).collect();
@@ -103,7 +104,10 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
     let median = *m.select_nth_unstable_by(mid, f64::total_cmp).1 / 1.5;
     let knot = Knot::new;
     let schedule = PassSchedule {
-        knots: vec![knot(0.5 * median, 0.0, 1.0, 0.5), knot(1.5 * median, 3.0, 1.5, 1.0)],
+        knots: vec![
+            knot(0.5 * median, 0.0, 1.0, 0.5),
+            knot(1.5 * median, 3.0, 1.5, 1.0).with_jet(0.5),
+        ],
     };
     let options = |threads, tile_size, memory_limit| {
         let mut o = options(threads, tile_size, memory_limit);

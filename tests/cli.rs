@@ -520,6 +520,7 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
         "a:1:1:1",
         "0:1:2:0.5:1.5",
         "0:1:2:0.5:0:1",
+        "0:1:2:0.5:0:32:1",
     ] {
         assert_one_line_error(&bench_passes(&["--passes", "0", "--knots", bad], &knots), bad);
     }

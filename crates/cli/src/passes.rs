@@ -35,8 +35,9 @@ pub struct PassesOptions {
     /// Denoiser patch radii to try with each count, fractions of --radius.
     #[arg(long, num_args = 1.., default_values_t = [1.0])]
     pub scales: Vec<f64>,
-    /// The schedule the `auto` column runs, as knots `σ̂/r:passes:step:scale[:jet]` by increasing σ̂/r (default:
-    /// the calibrated one; jet: the weight of the local jet in the final position, default 0): how a candidate
+    /// The schedule the `auto` column runs, as knots `σ̂/r:passes:step:scale[:jet[:points]]` by increasing σ̂/r (default:
+    /// the calibrated one; jet: the weight of the local jet in the final position, default 0; points: the jet's,
+    /// default 32): how a candidate
     /// schedule is checked before it is built in.
     #[arg(long, num_args = 1..)]
     pub knots: Vec<String>,
@@ -57,16 +58,19 @@ pub struct PassesOptions {
     pub out: Option<PathBuf>,
 }
 
-/// One `--knots` value: `σ̂/r:passes:step:scale[:jet]`.
+/// One `--knots` value: `σ̂/r:passes:step:scale[:jet[:points]]`.
 fn parse_knot(v: &str) -> Result<Knot> {
     let f: Vec<f64> = v
         .split(':')
         .map(|x| x.trim().parse::<f64>())
         .collect::<std::result::Result<_, _>>()
-        .map_err(|_| anyhow::anyhow!("--knots {v}: expected σ̂/r:passes:step:scale[:jet], four or five numbers"))?;
-    let (jet, f) = match f[..] {
-        [noise, passes, step, scale, jet] => (jet, vec![noise, passes, step, scale]),
-        _ => (0.0, f),
+        .map_err(|_| {
+            anyhow::anyhow!("--knots {v}: expected σ̂/r:passes:step:scale[:jet[:points]], four to six numbers")
+        })?;
+    let (jet, points, f) = match f[..] {
+        [noise, passes, step, scale, jet] => (jet, 32.0, vec![noise, passes, step, scale]),
+        [noise, passes, step, scale, jet, points] => (jet, points, vec![noise, passes, step, scale]),
+        _ => (0.0, 32.0, f),
     };
     match f[..] {
         [noise, passes, step, scale]
@@ -76,13 +80,14 @@ fn parse_knot(v: &str) -> Result<Knot> {
                 && step > 0.0
                 && scale > 0.0
                 && scale <= 1.0
-                && (0.0..=1.0).contains(&jet) =>
+                && (0.0..=1.0).contains(&jet)
+                && (10.0..=128.0).contains(&points) =>
         {
-            Ok(Knot::new(noise, passes, step, scale).with_jet(jet))
+            Ok(Knot::new(noise, passes, step, scale).with_jet(jet, points))
         }
         _ => bail!(
-            "--knots {v}: expected σ̂/r:passes:step:scale[:jet] with σ̂/r ≥ 0, passes 0–100, step > 0, 0 < scale ≤ 1, \
-             0 ≤ jet ≤ 1"
+            "--knots {v}: expected σ̂/r:passes:step:scale[:jet[:points]] with σ̂/r ≥ 0, passes 0–100, step > 0, 0 < scale ≤ 1, \
+             0 ≤ jet ≤ 1, 10 ≤ points ≤ 128"
         ),
     }
 }

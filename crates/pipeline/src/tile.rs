@@ -132,10 +132,13 @@ pub struct Knot {
     /// Radius of the denoiser's patches, a fraction of the run's radius (0 < scale ≤ 1; 1: the run's radius).
     /// Light noise is removed best in small patches, heavy noise in large ones (`docs/MODELS.md`).
     pub scale: f64,
-    /// Weight (0–1) of the point's projection onto the local jet of the input ([`JET_NEIGHBOURS`] nearest
-    /// points, a degree-2 height field) in its final position, the rest being the network's: at light noise
-    /// the mean of the two is better than either (`docs/MODELS.md`). 0: the network's alone.
+    /// Weight (0–1) of the point's projection onto the local jet of the input (a degree-2 height field through
+    /// its `jet_points` nearest input points) in its final position, the rest being the network's: the blend is
+    /// better than either (`docs/MODELS.md`). 0: the network's alone.
     pub jet: f64,
+    /// Points of the jet (rounded; at least 10, at most the inflation neighbourhood, all within the radius):
+    /// more for heavier noise.
+    pub jet_points: f64,
 }
 
 impl Knot {
@@ -147,12 +150,14 @@ impl Knot {
             step,
             scale,
             jet: 0.0,
+            jet_points: JET_NEIGHBOURS as f64,
         }
     }
 
-    /// The same knot with weight `jet` on the local jet's position.
-    pub const fn with_jet(mut self, jet: f64) -> Knot {
+    /// The same knot with weight `jet` on the position of the local jet through `points` points.
+    pub const fn with_jet(mut self, jet: f64, points: f64) -> Knot {
         self.jet = jet;
+        self.jet_points = points;
         self
     }
 }
@@ -160,8 +165,12 @@ impl Knot {
 /// Points of the local quadric fits behind the noise estimate.
 pub const NOISE_NEIGHBOURS: usize = 16;
 
-/// Points of the local jet a [`Knot::jet`] blends in (the nearest, within the radius, on input positions).
+/// Points of the local jet a [`Knot::jet`] blends in by default (the nearest, within the radius, on input
+/// positions).
 pub const JET_NEIGHBOURS: usize = 32;
+
+/// The most points a local jet reads (the fit's buffer; the inflation neighbourhood caps it before).
+const JET_MAX_POINTS: usize = 128;
 
 impl PassSchedule {
     /// The same passes and step for every point.
@@ -180,9 +189,10 @@ impl PassSchedule {
     }
 
     /// The schedule calibrated for the shipped denoiser on training shapes (`docs/MODELS.md`, `pointclean bench
-    /// passes`): light noise gets three passes in patches of 0.4 r, its final positions halfway to the local jet;
-    /// heavy noise four longer passes in patches that grow to the full radius (small patches in heavy noise lose
-    /// the surface), the network's positions alone.
+    /// passes`): light noise gets three passes in patches of 0.4 r, its final positions halfway to the local jet
+    /// of 32 points; heavier noise four longer passes in patches that grow to the full radius (small patches in
+    /// heavy noise lose the surface), 0.3 of the way to a jet of 100 points around 1 %, the network alone from
+    /// σ̂ / r 0.07 up.
     pub fn calibrated() -> PassSchedule {
         let knot = Knot::new;
         PassSchedule {
@@ -190,12 +200,11 @@ impl PassSchedule {
                 knot(0.015, 0.0, 1.0, 0.4),
                 // On the line from the knot before to the next (the same passes): where the jet starts.
                 knot(0.020, 15.0 / 13.0, 1.0, 0.4),
-                knot(0.028, 3.0, 1.0, 0.4).with_jet(0.5),
-                knot(0.043, 3.0, 1.5, 0.4).with_jet(0.5),
-                knot(0.050, 3.0, 1.5, 0.4),
-                knot(0.056, 3.0, 1.5, 0.4),
-                knot(0.061, 4.0, 2.0, 0.55),
-                knot(0.070, 4.0, 2.5, 0.85),
+                knot(0.028, 3.0, 1.0, 0.4).with_jet(0.5, 32.0),
+                knot(0.043, 3.0, 1.5, 0.4).with_jet(0.5, 32.0),
+                knot(0.056, 3.0, 1.5, 0.4).with_jet(0.3, 100.0),
+                knot(0.061, 4.0, 2.0, 0.55).with_jet(0.3, 100.0),
+                knot(0.070, 4.0, 2.5, 0.85).with_jet(0.0, 100.0),
                 knot(0.090, 4.0, 2.5, 1.0),
             ],
         }
@@ -213,13 +222,17 @@ impl PassSchedule {
         (p.max(0.0), s.max(0.0))
     }
 
-    /// The weight of the local jet in the final position of a point whose noise estimate is `noise` radii (0
-    /// where it has none).
-    pub fn jet_at(&self, noise: f64) -> f64 {
+    /// The weight of the local jet in the final position of a point whose noise estimate is `noise` radii, and
+    /// the jet's points (weight 0 where it has none).
+    pub fn jet_at(&self, noise: f64) -> (f64, usize) {
         if !noise.is_finite() || self.knots.is_empty() {
-            return 0.0;
+            return (0.0, JET_NEIGHBOURS);
         }
-        self.interpolate(noise, |k| k.jet).clamp(0.0, 1.0)
+        let points = self.interpolate(noise, |k| k.jet_points).round();
+        (
+            self.interpolate(noise, |k| k.jet).clamp(0.0, 1.0),
+            points.clamp(10.0, JET_MAX_POINTS as f64) as usize,
+        )
     }
 
     /// The denoiser's patch radius, a fraction of the run's radius, for a point whose noise estimate is `noise`
@@ -551,7 +564,7 @@ pub fn clean_tile(
         // (a point between two of them blends the displacements of both).
         let scales = s.schedule.as_ref().map_or_else(|| vec![1.0], PassSchedule::scales);
         let m = members.len();
-        let mut jets = vec![0.0; m];
+        let mut jets = vec![(0.0, JET_NEIGHBOURS); m];
         let (passes, steps, weights): (Vec<f64>, Vec<f64>, Vec<(usize, f64)>) = match &s.schedule {
             None => (vec![reach.passes as f64; m], vec![1.0; m], vec![(0, 1.0); m]),
             Some(schedule) => {
@@ -658,13 +671,13 @@ pub fn clean_tile(
             if i < tile.core {
                 pos[i] = cur[j];
                 stats.core_passes += passes[j];
-                let w = jets[j];
+                let (w, points) = jets[j];
                 if w > 0.0 {
                     // The local jet of the input positions around the point, within r: exact in any tile.
                     let xyz = cloud.xyz();
                     let list = neighbours.of(j);
-                    let near = &list[..list.len().min(JET_NEIGHBOURS)];
-                    let jet = HeightField::<JET_NEIGHBOURS>::fit(near.iter().map(|&m| xyz[m as usize])).project(xyz[j]);
+                    let near = &list[..list.len().min(points)];
+                    let jet = HeightField::<JET_MAX_POINTS>::fit(near.iter().map(|&m| xyz[m as usize])).project(xyz[j]);
                     pos[i] = [0, 1, 2].map(|k| (1.0 - w) * cur[j][k] + w * jet[k]);
                 }
             }

@@ -103,7 +103,7 @@ fn the_local_jet_blends_into_the_networks_positions_by_its_weight() {
     let run = |passes: f64, jet: f64| {
         let mut s = Settings::new(RADIUS);
         s.set_schedule(PassSchedule {
-            knots: vec![Knot::new(0.0, passes, 1.0, 1.0).with_jet(jet)],
+            knots: vec![Knot::new(0.0, passes, 1.0, 1.0).with_jet(jet, 32.0)],
         });
         clean_cloud(&noisy, &networks, &s).unwrap().0.xyz
     };
@@ -112,7 +112,7 @@ fn the_local_jet_blends_into_the_networks_positions_by_its_weight() {
     let jet = run(0.0, 1.0);
     assert!(rms(&jet) < 0.4 * rms(&noisy), "{} against {}", rms(&jet), rms(&noisy));
     let mut s = Settings::new(RADIUS);
-    let light = |s: &Settings| s.schedule.as_ref().unwrap().jet_at(0.035);
+    let light = |s: &Settings| s.schedule.as_ref().unwrap().jet_at(0.035).0;
     assert!(light(&s) > 0.0, "the default blends the jet in at light noise");
     s.drop_jet();
     assert_eq!(light(&s), 0.0, "--no-jet");

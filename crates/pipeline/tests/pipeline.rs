@@ -106,7 +106,7 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
     let schedule = PassSchedule {
         knots: vec![
             knot(0.5 * median, 0.0, 1.0, 0.5),
-            knot(1.5 * median, 3.0, 1.5, 1.0).with_jet(0.5),
+            knot(1.5 * median, 3.0, 1.5, 1.0).with_jet(0.5, 64.0),
         ],
     };
     let options = |threads, tile_size, memory_limit| {

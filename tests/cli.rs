@@ -370,6 +370,55 @@ fn corrupt_samples_meshes_uniformly() {
 }
 
 #[test]
+fn corrupt_writes_outliers_in_the_class_it_is_given() {
+    let tmp = tempfile::tempdir().unwrap();
+    let shape = tmp.path().join("ball.xyz");
+    write_sphere(&shape, 2000);
+    let classes = |class: Option<&str>| {
+        let (out, labels) = (tmp.path().join("ball.las"), tmp.path().join("labels.txt"));
+        let (o, l) = (out.to_str().unwrap(), labels.to_str().unwrap());
+        let mut args = vec![
+            "corrupt",
+            shape.to_str().unwrap(),
+            "-o",
+            o,
+            "--outliers",
+            "0.2",
+            "--labels",
+            l,
+        ];
+        if let Some(c) = class {
+            args.extend(["--outlier-class", c]);
+        }
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let (info, all) = pointclean_io::read_all(&out).unwrap();
+        let cols = pointclean_io::columns(&info, &all).unwrap();
+        let class = cols[info.schema.find("classification").unwrap()].clone();
+        let truth: Vec<bool> = std::fs::read_to_string(&labels)
+            .unwrap()
+            .lines()
+            .map(|l| l == "1")
+            .collect();
+        assert_eq!(truth.iter().filter(|&&t| t).count(), 400);
+        (class, truth)
+    };
+    let (class, truth) = classes(None);
+    assert!(
+        class.iter().zip(&truth).all(|(&c, &t)| c == if t { 7.0 } else { 1.0 }),
+        "class 7 by default"
+    );
+    let (class, _) = classes(Some("1"));
+    assert!(
+        class.iter().all(|&c| c == 1.0),
+        "--outlier-class 1: the labels only in the file"
+    );
+    assert!(!run(&["corrupt", "x.xyz", "-o", "y.las", "--outlier-class", "300"])
+        .status
+        .success());
+}
+
+#[test]
 fn train_writes_a_loadable_model_and_refuses_test_shapes() {
     let tmp = tempfile::tempdir().unwrap();
     let shape = tmp.path().join("ball.xyz");

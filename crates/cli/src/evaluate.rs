@@ -19,6 +19,8 @@ pub struct CorruptOptions {
     pub normalise: bool,
     pub sample: Option<usize>,
     pub labels: Option<PathBuf>,
+    /// LAS/LAZ output: the class of the outliers.
+    pub outlier_class: u8,
     pub seed: u64,
 }
 
@@ -38,13 +40,13 @@ fn read_points(path: &Path, sample: Option<usize>, seed: u64) -> Result<Vec<[f64
     Ok(pointclean_io::read_all(path)?.1.xyz)
 }
 
-fn write_points(path: &Path, xyz: Vec<[f64; 3]>, labels: Option<&[bool]>) -> Result<()> {
+fn write_points(path: &Path, xyz: Vec<[f64; 3]>, labels: Option<&[bool]>, outlier_class: u8) -> Result<()> {
     let format = Format::from_extension(path);
     let las = matches!(format, Some(Format::Las | Format::Laz));
     let (dims, cols) = match labels {
         Some(l) if las => (
             vec![Dimension::new("classification", ScalarType::U8)],
-            vec![l.iter().map(|&o| if o { 7.0 } else { 1.0 }).collect()],
+            vec![l.iter().map(|&o| if o { outlier_class as f64 } else { 1.0 }).collect()],
         ),
         Some(l) => (
             vec![Dimension::new("outlier", ScalarType::U8)],
@@ -97,7 +99,7 @@ pub fn corrupt(input: &Path, output: &Path, o: &CorruptOptions) -> Result<()> {
     }
     let n = pts.len();
     let outliers = labels.as_ref().map_or(0, |l| l.iter().filter(|&&b| b).count());
-    write_points(output, pts, labels.as_deref())?;
+    write_points(output, pts, labels.as_deref(), o.outlier_class)?;
     eprintln!(
         "pointclean: wrote {n} points ({outliers} outliers, noise σ {sigma:.3e} per axis, diagonal {diag:.6}) to {}",
         output.display()

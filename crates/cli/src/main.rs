@@ -107,6 +107,10 @@ enum Command {
         /// Also write the labels as a text file, one 0/1 per point.
         #[arg(long)]
         labels: Option<PathBuf>,
+        /// LAS/LAZ output: the class outliers get (every other point is 1). `1` leaves the labels to --labels
+        /// alone, so that a class 7 in `clean`'s output is its own verdict, not the input's kept.
+        #[arg(long, default_value_t = 7)]
+        outlier_class: u8,
         /// Seed: the same seed gives the same file.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -206,6 +210,7 @@ fn main() -> ExitCode {
             normalise,
             sample,
             labels,
+            outlier_class,
             seed,
         } => {
             let options = evaluate::CorruptOptions {
@@ -219,6 +224,7 @@ fn main() -> ExitCode {
                 normalise,
                 sample,
                 labels,
+                outlier_class,
                 seed,
             };
             evaluate::corrupt(&input, &output, &options)

@@ -453,9 +453,10 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         if o.no_jet {
             settings.drop_jet();
         }
-        let default = o.model == "default" && o.iterations == "auto" && o.coverage == 4.0 && o.isolation.is_none();
+        let default =
+            o.model == "default" && o.iterations == "auto" && o.coverage == 4.0 && o.isolation.is_none() && !o.no_jet;
         Some(Ours {
-            name: if default && !o.no_jet {
+            name: if default {
                 "pointcleannet".into()
             } else {
                 format!(

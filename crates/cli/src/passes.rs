@@ -15,7 +15,9 @@ use pointclean_eval::corrupt::{add_gaussian_noise, noise_sigma};
 use pointclean_eval::metrics::cloud_distances;
 use pointclean_eval::quality::load_shape;
 use pointclean_model::Stage;
-use pointclean_pipeline::{clean_cloud, models, noise_estimate, Knot, Networks, PassSchedule, Settings};
+use pointclean_pipeline::{
+    clean_cloud, models, noise_estimate, Knot, Networks, PassSchedule, Settings, JET_NEIGHBOURS,
+};
 
 /// Flags of `pointclean bench passes`.
 #[derive(Debug, clap::Args)]
@@ -67,14 +69,15 @@ fn parse_knot(v: &str) -> Result<Knot> {
         .map_err(|_| {
             anyhow::anyhow!("--knots {v}: expected σ̂/r:passes:step:scale[:jet[:points]], four to six numbers")
         })?;
-    let (jet, points, f) = match f[..] {
-        [noise, passes, step, scale, jet] => (jet, 32.0, vec![noise, passes, step, scale]),
-        [noise, passes, step, scale, jet, points] => (jet, points, vec![noise, passes, step, scale]),
-        _ => (0.0, 32.0, f),
-    };
-    match f[..] {
+    // The jet's weight and points are optional: 0 (none) and the default jet's.
+    let (jet, points) = (
+        f.get(4).copied().unwrap_or(0.0),
+        f.get(5).copied().unwrap_or(JET_NEIGHBOURS as f64),
+    );
+    match f[..f.len().min(4)] {
         [noise, passes, step, scale]
-            if f.iter().all(|x| x.is_finite())
+            if f.len() <= 6
+                && f.iter().all(|x| x.is_finite())
                 && noise >= 0.0
                 && (0.0..=100.0).contains(&passes)
                 && step > 0.0

@@ -668,19 +668,27 @@ pub fn clean_tile(
                 }
             }
         }
+        // The local jet of the input positions around each core point that blends one in, within r: exact in
+        // any tile.
+        let t = Instant::now();
+        let xyz = cloud.xyz();
+        let jet = par_map(m, s.threads, |j| {
+            let (w, points) = jets[j];
+            (w > 0.0 && members[j] < tile.core).then(|| {
+                let list = neighbours.of(j);
+                let near = &list[..list.len().min(points)];
+                HeightField::<JET_MAX_POINTS>::fit(near.iter().map(|&m| xyz[m as usize])).project(xyz[j])
+            })
+        });
+        stats.neighbour_seconds += t.elapsed().as_secs_f64();
         for (j, &i) in members.iter().enumerate() {
             if i < tile.core {
-                pos[i] = cur[j];
                 stats.core_passes += passes[j];
-                let (w, points) = jets[j];
-                if w > 0.0 {
-                    // The local jet of the input positions around the point, within r: exact in any tile.
-                    let xyz = cloud.xyz();
-                    let list = neighbours.of(j);
-                    let near = &list[..list.len().min(points)];
-                    let jet = HeightField::<JET_MAX_POINTS>::fit(near.iter().map(|&m| xyz[m as usize])).project(xyz[j]);
-                    pos[i] = [0, 1, 2].map(|k| (1.0 - w) * cur[j][k] + w * jet[k]);
-                }
+                let w = jets[j].0;
+                pos[i] = match jet[j] {
+                    Some(p) => [0, 1, 2].map(|k| (1.0 - w) * cur[j][k] + w * p[k]),
+                    None => cur[j],
+                };
             }
         }
     }

@@ -689,10 +689,12 @@ fn clean_refuses_bad_input_and_its_own_input_in_one_line() {
             assert_one_line_error(&o, name);
         }
     }
-    for bad in ["1", "0.5", "never", "inf"] {
-        let flag = format!("--isolation={bad}");
-        let o = run(&["clean", las.to_str().unwrap(), "-o", out.to_str().unwrap(), &flag]);
-        assert_one_line_error(&o, "--isolation");
+    for name in ["--isolation", "--off-surface"] {
+        for bad in ["1", "0.5", "never", "inf"] {
+            let flag = format!("{name}={bad}");
+            let o = run(&["clean", las.to_str().unwrap(), "-o", out.to_str().unwrap(), &flag]);
+            assert_one_line_error(&o, name);
+        }
     }
     for bad in ["many", "-2"] {
         let flag = format!("--iterations={bad}");
@@ -772,13 +774,30 @@ fn the_isolation_test_adds_flags_to_the_networks_and_off_leaves_them_alone() {
     synthetic::write_points(&las, synthetic::noisy_scan_points(6000, 4, 0.05));
     let flagged = |extra: &[&str]| outlier_report(&las, tmp.path(), extra)["outliers"].as_u64().unwrap();
     let (off, default, eager) = (
-        flagged(&["--isolation", "off"]),
-        flagged(&[]),
-        flagged(&["--isolation", "1.2"]),
+        flagged(&["--isolation", "off", "--off-surface", "off"]),
+        flagged(&["--off-surface", "off"]),
+        flagged(&["--isolation", "1.2", "--off-surface", "off"]),
     );
     assert!(
         off <= default && default < eager,
         "network alone {off}, factor 3 {default}, factor 1.2 {eager}"
+    );
+}
+
+#[test]
+fn the_off_surface_test_adds_flags_to_the_others_and_off_leaves_them_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let las = tmp.path().join("scan.las");
+    synthetic::write_points(&las, synthetic::noisy_scan_points(6000, 4, 0.05));
+    let flagged = |extra: &[&str]| outlier_report(&las, tmp.path(), extra)["outliers"].as_u64().unwrap();
+    let (off, default, eager) = (
+        flagged(&["--off-surface", "off"]),
+        flagged(&[]),
+        flagged(&["--off-surface", "1.5"]),
+    );
+    assert!(
+        off <= default && default < eager,
+        "without it {off}, factor 24 {default}, factor 1.5 {eager}"
     );
 }
 

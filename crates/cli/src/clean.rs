@@ -98,6 +98,10 @@ pub struct CleanArgs {
     /// around them, or `off` for the network alone [default: 3]
     #[arg(long)]
     pub isolation: Option<String>,
+    /// Outlier stage: also flag points farther from the local surface than this many times the typical distance
+    /// around them (and than the spacing), or `off` [default: 24]
+    #[arg(long)]
+    pub off_surface: Option<String>,
     /// Denoiser: final positions from the network alone, without the local jet blended in at light noise.
     #[arg(long)]
     pub no_jet: bool,
@@ -210,6 +214,9 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     if let Some(v) = &args.isolation {
         settings.isolation = parse_isolation(v)?;
     }
+    if let Some(v) = &args.off_surface {
+        settings.off_surface = parse_off_surface(v)?;
+    }
     if let Some(v) = &args.denoise_radius {
         settings.set_denoise_scale(parse_fraction("--denoise-radius", v)?);
     }
@@ -306,6 +313,17 @@ pub fn parse_isolation(v: &str) -> Result<Option<f64>> {
     match v.parse::<f64>() {
         Ok(f) if f > 1.0 && f.is_finite() => Ok(Some(f)),
         _ => anyhow::bail!("--isolation {v}: expected a factor above 1 or `off`"),
+    }
+}
+
+/// `--off-surface`: a factor above 1, or `off`.
+pub fn parse_off_surface(v: &str) -> Result<Option<f64>> {
+    if v == "off" {
+        return Ok(None);
+    }
+    match v.parse::<f64>() {
+        Ok(f) if f > 1.0 && f.is_finite() => Ok(Some(f)),
+        _ => anyhow::bail!("--off-surface {v}: expected a factor above 1 or `off`"),
     }
 }
 

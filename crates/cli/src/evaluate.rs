@@ -358,6 +358,9 @@ pub struct BenchOptions {
     /// Our outlier stage's isolation factor, or `off` (as `clean --isolation`) [default: 3]
     #[arg(long)]
     pub isolation: Option<String>,
+    /// Our outlier stage's off-surface factor, or `off` (as `clean --off-surface`) [default: 24]
+    #[arg(long)]
+    pub off_surface: Option<String>,
     /// Our denoiser without the local jet blended in at light noise (as `clean --no-jet`).
     #[arg(long)]
     pub no_jet: bool,
@@ -411,17 +414,21 @@ impl quality::Cleaner for Ours {
     }
 
     fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Vec<bool> {
-        // The isolation test is cheap: run on the whole cloud. A whole run tests only the points its network
+        // The geometric tests are cheap: run on the whole cloud. A whole run tests only the points its network
         // kept, verdicts a spot check does not have away from its spot points, so this may flag a few fewer.
-        let isolated = self
-            .settings
+        let s = &self.settings;
+        let isolated = s
             .isolation
-            .map(|f| pointclean_pipeline::isolated_points(points, self.settings.radius, f, self.settings.threads));
-        pointclean_pipeline::outlier_scores_at(points, &self.outliers, &self.settings, which)
+            .map(|f| pointclean_pipeline::isolated_points(points, s.radius, f, s.threads));
+        let off = s
+            .off_surface
+            .map(|f| pointclean_pipeline::off_surface_points(points, s.radius, f, s.threads));
+        let flagged = |v: &Option<Vec<bool>>, i: usize| v.as_ref().is_some_and(|v| v[i]);
+        pointclean_pipeline::outlier_scores_at(points, &self.outliers, s, which)
             .expect("in-memory scoring of a generated cloud")
             .into_iter()
             .zip(which)
-            .map(|(p, &i)| p > self.settings.threshold || isolated.as_ref().is_some_and(|v| v[i]))
+            .map(|(p, &i)| p > s.threshold || flagged(&isolated, i) || flagged(&off, i))
             .collect()
     }
 }
@@ -450,21 +457,29 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         if let Some(v) = &o.isolation {
             settings.isolation = crate::clean::parse_isolation(v)?;
         }
+        if let Some(v) = &o.off_surface {
+            settings.off_surface = crate::clean::parse_off_surface(v)?;
+        }
         if o.no_jet {
             settings.drop_jet();
         }
-        let default =
-            o.model == "default" && o.iterations == "auto" && o.coverage == 4.0 && o.isolation.is_none() && !o.no_jet;
+        let default = o.model == "default"
+            && o.iterations == "auto"
+            && o.coverage == 4.0
+            && o.isolation.is_none()
+            && o.off_surface.is_none()
+            && !o.no_jet;
         Some(Ours {
             name: if default {
                 "pointcleannet".into()
             } else {
                 format!(
-                    "pointcleannet ({}, {} it, coverage {}, isolation {}{})",
+                    "pointcleannet ({}, {} it, coverage {}, isolation {}, off-surface {}{})",
                     o.model,
                     o.iterations,
                     o.coverage,
                     settings.isolation.map_or("off".into(), |f| f.to_string()),
+                    settings.off_surface.map_or("off".into(), |f| f.to_string()),
                     if o.no_jet { ", no jet" } else { "" }
                 )
             },

@@ -24,7 +24,7 @@ pub use error::{Error, Result};
 pub use network::Network;
 pub use run::{clean_file, peak_rss, CleanOptions, Event, OutlierMode, Report, NOISE_CLASSES, SCORE_ATTRIBUTE};
 pub use tile::{
-    clean_cloud, clean_tile, isolated_points, noise_estimate, outlier_scores_at, Cleaned, Knot, Networks, PassSchedule,
-    Reach, Settings, TileInput, TileStats, ISOLATION_FACTOR, ISOLATION_K, ISOLATION_REFERENCE, JET_NEIGHBOURS,
-    NOISE_NEIGHBOURS,
+    clean_cloud, clean_tile, isolated_points, noise_estimate, off_surface_points, outlier_scores_at, Cleaned, Knot,
+    Networks, PassSchedule, Reach, Settings, TileInput, TileStats, ISOLATION_FACTOR, ISOLATION_K, ISOLATION_REFERENCE,
+    JET_NEIGHBOURS, NOISE_NEIGHBOURS, SURFACE_FACTOR, SURFACE_NEIGHBOURS,
 };

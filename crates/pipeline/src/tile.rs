@@ -10,8 +10,8 @@
 //!
 //! With the `dense` head a point's prediction is the mean over the patches that contain it, whose centres are a
 //! reproducible random subset of the points (about `coverage` patches per point; a point that no patch drew gets
-//! its own): it reads points within 2r. The `centre` head reads r. The outlier stage's isolation test runs among
-//! the points the network kept and reads r, so it adds r to the outlier reach. Per pass the inflation adds r (and
+//! its own): it reads points within 2r. The `centre` head reads r. The outlier stage's isolation and off-surface
+//! tests run among the points the network kept and read r, so they add r to the outlier reach. Per pass the inflation adds r (and
 //! the local jet a knot may blend in reads r, within the last pass's). So with reaches ρ_o (outliers) and ρ_d
 //! (denoising, + r for inflation) and T passes, core results are exact when the halo is at least
 //! `ρ_o + T·(ρ_d + r)`: [`Reach::halo`]. Each stage is computed only for the points within the margin the later
@@ -62,6 +62,10 @@ pub struct Settings {
     /// [`ISOLATION_K`]-th nearest neighbour lies more than this many times farther than is typical around it
     /// ([`isolated_points`]); `None`: the network alone.
     pub isolation: Option<f64>,
+    /// Also flag a point as an outlier when it lies off the surface of the points the network kept: farther from
+    /// the local jet through its [`SURFACE_NEIGHBOURS`] nearest others than this many times the median of that
+    /// distance around it, and farther than the typical spacing ([`off_surface_points`]); `None`: not run.
+    pub off_surface: Option<f64>,
     /// Inflation: neighbours averaged (PointCleanNet's k = 100), capped at the radius.
     pub inflation_k: usize,
     /// Global seed of the patch draws.
@@ -85,10 +89,16 @@ impl Settings {
             outlier_coverage: 16.0,
             outlier_radius: None,
             isolation: Some(ISOLATION_FACTOR),
+            off_surface: Some(SURFACE_FACTOR),
             inflation_k: 100,
             seed: 0,
             threads: 1,
         }
+    }
+
+    /// Does the outlier stage run a geometric test (isolation, off-surface) beside the network?
+    pub fn geometric_tests(&self) -> bool {
+        self.isolation.is_some() || self.off_surface.is_some()
     }
 
     /// The radius the outlier pass of `net` cuts its patches at.
@@ -359,11 +369,12 @@ fn head_reach(head: Head) -> f64 {
 }
 
 impl Reach {
-    /// The reach of `networks` run with settings `s` (its passes and whether the isolation test runs).
+    /// The reach of `networks` run with settings `s` (its passes and whether the geometric tests run).
     pub fn of(networks: &Networks, s: &Settings) -> Reach {
         let passes = if networks.denoise.is_some() { s.iterations } else { 0 };
-        // The isolation test reads the network's verdicts up to r out, each of which reads the head's reach.
-        let isolation = if s.isolation.is_some() { 1.0 } else { 0.0 };
+        // The isolation and off-surface tests read the network's verdicts up to r out, each of which reads the
+        // head's reach.
+        let isolation = if s.geometric_tests() { 1.0 } else { 0.0 };
         Reach {
             outliers: networks
                 .outliers
@@ -512,8 +523,8 @@ pub fn clean_tile(
         let t = Instant::now();
         let cloud = Cloud::new(tile.xyz.to_vec(), tile.original.to_vec());
         stats.neighbour_seconds += t.elapsed().as_secs_f64();
-        // The isolation test of a point within m1 reads the network's verdicts up to r further out.
-        let m_net = m1 + if s.isolation.is_some() { r } else { 0.0 };
+        // The geometric tests of a point within m1 read the network's verdicts up to r further out.
+        let m_net = m1 + if s.geometric_tests() { r } else { 0.0 };
         let need: Vec<bool> = tile.dist.iter().map(|&d| d <= m_net + eps).collect();
         let pred = predict(
             net,
@@ -533,7 +544,7 @@ pub fn clean_tile(
                 outlier[i] = pred[i] > s.threshold;
             }
         }
-        if let Some(factor) = s.isolation {
+        if s.geometric_tests() {
             let t = Instant::now();
             // Among the points the network kept: the outliers it found no longer crowd the ones it missed.
             let kept: Vec<usize> = (0..n).filter(|&i| need[i] && !outlier[i]).collect();
@@ -542,9 +553,17 @@ pub fn clean_tile(
                 kept.iter().map(|&i| tile.original[i]).collect(),
             );
             let sub_dist: Vec<f64> = kept.iter().map(|&i| tile.dist[i]).collect();
-            let isolated = isolation(&sub, &sub_dist, m1 + eps, r, factor, s.threads);
+            let mut flagged = vec![false; kept.len()];
+            if let Some(factor) = s.isolation {
+                let isolated = isolation(&sub, &sub_dist, m1 + eps, r, factor, s.threads);
+                flagged.iter_mut().zip(isolated).for_each(|(f, v)| *f |= v);
+            }
+            if let Some(factor) = s.off_surface {
+                let off = off_surface(&sub, &sub_dist, m1 + eps, r, factor, s.threads);
+                flagged.iter_mut().zip(off).for_each(|(f, v)| *f |= v);
+            }
             for (k, &i) in kept.iter().enumerate() {
-                outlier[i] |= isolated[k];
+                outlier[i] |= flagged[k];
             }
             stats.neighbour_seconds += t.elapsed().as_secs_f64();
         }
@@ -882,6 +901,13 @@ impl<const N: usize> HeightField<N> {
         (ssr / (local.len() - 6) as f64).sqrt()
     }
 
+    /// `p`'s distance from the fitted surface along the normal; `None` without a fit.
+    fn offset(&self, p: [f64; 3]) -> Option<f64> {
+        self.coef?;
+        let l = self.to_local(p);
+        Some((l[2] - self.height(&l)).abs())
+    }
+
     /// `p` moved along the normal onto the fitted surface.
     fn project(&self, p: [f64; 3]) -> [f64; 3] {
         let l = self.to_local(p);
@@ -941,6 +967,75 @@ fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, thre
         let typical = *v.select_nth_unstable_by(mid, f64::total_cmp).1;
         // Where most neighbours are duplicates the typical distance is 0 and says nothing: no verdict.
         typical > 0.0 && gap[i] > factor * typical
+    })
+}
+
+/// Points whose local jet decides the off-surface test, and around a point whose offsets give the typical one.
+pub const SURFACE_NEIGHBOURS: usize = 64;
+
+/// The default [`Settings::off_surface`] factor (`docs/MODELS.md`).
+pub const SURFACE_FACTOR: f64 = 24.0;
+
+/// Which points of a whole cloud lie off its surface at patch radius `radius`: see [`Settings::off_surface`]. A
+/// run tests the points its network kept, so its flags are the network's plus this function's on those points.
+pub fn off_surface_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: usize) -> Vec<bool> {
+    let cloud = Cloud::new(xyz.to_vec(), (0..xyz.len() as u64).collect());
+    off_surface(&cloud, &vec![0.0; xyz.len()], 0.0, radius, factor, threads)
+}
+
+/// The off-surface test of the points within `margin` of the core (false elsewhere), on the cloud's positions.
+///
+/// A point's offset is its distance from the degree-2 jet ([`HeightField`]) through its [`SURFACE_NEIGHBOURS`]
+/// nearest other points within r/2; its spacing is the distance of its [`ISOLATION_K`]-th nearest. Around a point
+/// the typical offset and spacing are their medians over its [`SURFACE_NEIGHBOURS`] nearest points within r/2
+/// (itself included). It lies off the surface when its offset is more than `factor` times the typical one (the
+/// noise of the surface, whatever its level) and more than the typical spacing (on a noise-free surface, whose
+/// typical offset is about 0, a point less than a spacing off it is left alone; one less than half its own
+/// spacing off it is not looked at further, which saves nearly every point the medians). A point with fewer than 10
+/// others within r/2 has no jet and gets no verdict (it is the isolation test's and the network's to judge), nor
+/// does one among duplicates (a typical spacing of 0). It reads r from a point, as the isolation test does.
+fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, threads: usize) -> Vec<bool> {
+    let cap = 0.5 * r;
+    let xyz = cloud.xyz();
+    let local = par_map(dist.len(), threads, |j| {
+        if dist[j] > margin + cap {
+            return (f64::NAN, f64::NAN);
+        }
+        let (mut scratch, mut near) = (Vec::new(), Vec::new());
+        cloud.knn(&xyz[j], SURFACE_NEIGHBOURS + 1, Some(cap), &mut scratch, &mut near);
+        let spacing = if near.len() > ISOLATION_K {
+            near[ISOLATION_K].dist
+        } else {
+            cap
+        };
+        let others = near
+            .iter()
+            .filter(|m| m.index as usize != j)
+            .take(SURFACE_NEIGHBOURS)
+            .map(|m| xyz[m.index as usize]);
+        let offset = HeightField::<SURFACE_NEIGHBOURS>::fit(others).offset(xyz[j]);
+        (offset.unwrap_or(f64::NAN), spacing)
+    });
+    par_map(dist.len(), threads, |i| {
+        let (offset, own) = local[i];
+        // A point h ≥ a spacing s off the surface has its 4th neighbour about √(h² + s²) away, so its offset is
+        // over half its own spacing: the rest, nearly every point, need no neighbours' medians.
+        if dist[i] > margin || offset.is_nan() || offset <= 0.5 * own {
+            return false;
+        }
+        let (mut scratch, mut near) = (Vec::new(), Vec::new());
+        cloud.knn(&xyz[i], SURFACE_NEIGHBOURS, Some(cap), &mut scratch, &mut near);
+        let median = |field: fn(&(f64, f64)) -> f64| {
+            let mut v: Vec<f64> = near
+                .iter()
+                .map(|m| field(&local[m.index as usize]))
+                .filter(|v| !v.is_nan())
+                .collect();
+            let mid = (v.len() - 1) / 2;
+            *v.select_nth_unstable_by(mid, f64::total_cmp).1
+        };
+        let (typical, spacing) = (median(|l| l.0), median(|l| l.1));
+        spacing > 0.0 && offset > spacing && offset > factor * typical
     })
 }
 

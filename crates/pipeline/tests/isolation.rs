@@ -84,6 +84,7 @@ fn a_run_tests_isolation_among_the_points_its_network_kept() {
     };
     let mut s = Settings::new(14.3);
     s.isolation = None;
+    s.off_surface = None;
     // An untrained network's verdicts: the fifth of the points it scores highest.
     let (alone, _) = clean_cloud(&pts, &nets, &s).unwrap();
     let mut scores = alone.score.clone();
@@ -100,6 +101,57 @@ fn a_run_tests_isolation_among_the_points_its_network_kept() {
     for (k, f) in isolated_points(&sub, 14.3, ISOLATION_FACTOR, 2).into_iter().enumerate() {
         expected[kept[k]] |= f;
     }
+    assert_eq!(run.outlier, expected);
+    assert_eq!(run.score, alone.score, "the score stays the network's");
+}
+
+#[test]
+fn a_run_flags_the_union_of_the_network_and_both_tests_among_the_points_it_kept() {
+    use pointclean_model::{Config, Head, Stage};
+    use pointclean_pipeline::{clean_cloud, off_surface_points, Network, Networks, Settings, SURFACE_FACTOR};
+    // Strays far off the grid (isolated) and a few just above it (off the surface only).
+    let mut pts = grid_with_strays(1.0, 30, 8);
+    let mut rng = SplitMix64::new(3);
+    for _ in 0..15 {
+        pts.push([
+            10.0 + rng.uniform() * 100.0,
+            10.0 + rng.uniform() * 100.0,
+            1.5 + rng.uniform(),
+        ]);
+    }
+    let net = Network::untrained(&Config::tiny(Stage::Outliers, Head::Dense), 4).unwrap();
+    let nets = Networks {
+        outliers: Some(&net),
+        denoise: None,
+    };
+    let mut s = Settings::new(14.3);
+    assert_eq!(
+        (s.isolation, s.off_surface),
+        (Some(ISOLATION_FACTOR), Some(SURFACE_FACTOR)),
+        "both by default"
+    );
+    s.isolation = None;
+    s.off_surface = None;
+    let (alone, _) = clean_cloud(&pts, &nets, &s).unwrap();
+    let mut scores = alone.score.clone();
+    scores.sort_by(f32::total_cmp);
+    s.threshold = scores[scores.len() * 9 / 10];
+    let (alone, _) = clean_cloud(&pts, &nets, &s).unwrap();
+    let kept: Vec<usize> = (0..pts.len()).filter(|&i| !alone.outlier[i]).collect();
+    let sub: Vec<[f64; 3]> = kept.iter().map(|&i| pts[i]).collect();
+    let isolated = isolated_points(&sub, 14.3, ISOLATION_FACTOR, 2);
+    let off = off_surface_points(&sub, 14.3, SURFACE_FACTOR, 2);
+    assert!(
+        off.iter().zip(&isolated).any(|(&o, &i)| o && !i),
+        "the off-surface test adds flags"
+    );
+    let mut expected = alone.outlier.clone();
+    for k in 0..kept.len() {
+        expected[kept[k]] |= isolated[k] || off[k];
+    }
+    s.isolation = Some(ISOLATION_FACTOR);
+    s.off_surface = Some(SURFACE_FACTOR);
+    let (run, _) = clean_cloud(&pts, &nets, &s).unwrap();
     assert_eq!(run.outlier, expected);
     assert_eq!(run.score, alone.score, "the score stays the network's");
 }

@@ -784,20 +784,54 @@ fn the_isolation_test_adds_flags_to_the_networks_and_off_leaves_them_alone() {
     );
 }
 
+/// An 80 × 80 m ground grid (1 m spacing) with Gaussian noise `sigma` (m), and 20 returns 2 m above it.
+fn ground_with_strays(sigma: f64) -> Vec<las::Point> {
+    let mut r = synthetic::Rng::new(11);
+    let mut gauss = move || {
+        let (u, v) = (1.0 - r.uniform(), r.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let at = |x: f64, y: f64, z: f64| las::Point {
+        x: 500_000.0 + x,
+        y: 4_100_000.0 + y,
+        z: ((100.0 + z) * 100.0).round() / 100.0,
+        classification: las::point::Classification::Ground,
+        gps_time: Some(0.0),
+        color: Some(las::Color::default()),
+        ..Default::default()
+    };
+    let mut pts: Vec<las::Point> = (0..80 * 80)
+        .map(|i| at((i % 80) as f64, (i / 80) as f64, sigma * gauss()))
+        .collect();
+    for k in 0..20 {
+        pts.push(at(10.5 + 15.0 * (k % 5) as f64, 10.5 + 15.0 * (k / 5) as f64, 2.0));
+    }
+    pts
+}
+
 #[test]
-fn the_off_surface_test_adds_flags_to_the_others_and_off_leaves_them_alone() {
+fn the_off_surface_test_finds_returns_just_above_the_ground_and_follows_its_noise() {
     let tmp = tempfile::tempdir().unwrap();
-    let las = tmp.path().join("scan.las");
-    synthetic::write_points(&las, synthetic::noisy_scan_points(6000, 4, 0.05));
-    let flagged = |extra: &[&str]| outlier_report(&las, tmp.path(), extra)["outliers"].as_u64().unwrap();
+    let flagged = |name: &str, sigma: f64, extra: &[&str]| {
+        let las = tmp.path().join(name);
+        synthetic::write_points(&las, ground_with_strays(sigma));
+        outlier_report(&las, tmp.path(), extra)["outliers"].as_u64().unwrap()
+    };
+    // On clean ground the returns 2 m up (two spacings: too close for the isolation test) are found.
+    let (off, default) = (
+        flagged("clean.las", 0.0, &["--off-surface", "off"]),
+        flagged("clean.las", 0.0, &[]),
+    );
+    assert!(default >= off + 15, "without it {off}, with it {default}");
+    // On ground with 0.3 m of noise they are within its spread × 24; a factor of 1.5 finds them again.
     let (off, default, eager) = (
-        flagged(&["--off-surface", "off"]),
-        flagged(&[]),
-        flagged(&["--off-surface", "1.5"]),
+        flagged("noisy.las", 0.3, &["--off-surface", "off"]),
+        flagged("noisy.las", 0.3, &[]),
+        flagged("noisy.las", 0.3, &["--off-surface", "1.5"]),
     );
     assert!(
-        off <= default && default < eager,
-        "without it {off}, factor 24 {default}, factor 1.5 {eager}"
+        default <= off + 5 && eager >= default + 20,
+        "noisy: without it {off}, factor 24 {default}, factor 1.5 {eager}"
     );
 }
 

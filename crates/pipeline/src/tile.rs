@@ -11,11 +11,11 @@
 //! With the `dense` head a point's prediction is the mean over the patches that contain it, whose centres are a
 //! reproducible random subset of the points (about `coverage` patches per point; a point that no patch drew gets
 //! its own): it reads points within 2r. The `centre` head reads r. The outlier stage's isolation and off-surface
-//! tests run among the points the network kept and read r, so they add r to the outlier reach. Per pass the inflation adds r (and
-//! the local jet a knot may blend in reads r, within the last pass's). So with reaches ρ_o (outliers) and ρ_d
-//! (denoising, + r for inflation) and T passes, core results are exact when the halo is at least
-//! `ρ_o + T·(ρ_d + r)`: [`Reach::halo`]. Each stage is computed only for the points within the margin the later
-//! stages need, so the halo costs little beyond loading it.
+//! tests run among the points the network kept and read r, so they add r to the outlier reach. Per pass the
+//! inflation adds r (and the local jet a knot may blend in reads r, within the last pass's). So with reaches ρ_o
+//! (outliers) and ρ_d (denoising, + r for inflation) and T passes, core results are exact when the halo is at
+//! least `ρ_o + T·(ρ_d + r)`: [`Reach::halo`]. Each stage is computed only for the points within the margin the
+//! later stages need, so the halo costs little beyond loading it.
 //!
 //! Every sum runs in the order of the patch centres' original indices and every random draw is keyed by original
 //! index, so a point's result is the same bits in any tile, with any thread count.

@@ -212,10 +212,10 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         .map(|v| parse_fraction("--outlier-radius", v))
         .transpose()?;
     if let Some(v) = &args.isolation {
-        settings.isolation = parse_isolation(v)?;
+        settings.isolation = parse_test_factor("--isolation", v)?;
     }
     if let Some(v) = &args.off_surface {
-        settings.off_surface = parse_off_surface(v)?;
+        settings.off_surface = parse_test_factor("--off-surface", v)?;
     }
     if let Some(v) = &args.denoise_radius {
         settings.set_denoise_scale(parse_fraction("--denoise-radius", v)?);
@@ -305,25 +305,14 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     Ok(())
 }
 
-/// `--isolation`: a factor above 1, or `off`.
-pub fn parse_isolation(v: &str) -> Result<Option<f64>> {
+/// `--isolation`, `--off-surface`: a factor above 1, or `off`.
+pub fn parse_test_factor(flag: &str, v: &str) -> Result<Option<f64>> {
     if v == "off" {
         return Ok(None);
     }
     match v.parse::<f64>() {
         Ok(f) if f > 1.0 && f.is_finite() => Ok(Some(f)),
-        _ => anyhow::bail!("--isolation {v}: expected a factor above 1 or `off`"),
-    }
-}
-
-/// `--off-surface`: a factor above 1, or `off`.
-pub fn parse_off_surface(v: &str) -> Result<Option<f64>> {
-    if v == "off" {
-        return Ok(None);
-    }
-    match v.parse::<f64>() {
-        Ok(f) if f > 1.0 && f.is_finite() => Ok(Some(f)),
-        _ => anyhow::bail!("--off-surface {v}: expected a factor above 1 or `off`"),
+        _ => anyhow::bail!("{flag} {v}: expected a factor above 1 or `off`"),
     }
 }
 

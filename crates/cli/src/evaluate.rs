@@ -455,10 +455,10 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         settings.coverage = o.coverage;
         settings.threads = o.threads;
         if let Some(v) = &o.isolation {
-            settings.isolation = crate::clean::parse_isolation(v)?;
+            settings.isolation = crate::clean::parse_test_factor("--isolation", v)?;
         }
         if let Some(v) = &o.off_surface {
-            settings.off_surface = crate::clean::parse_off_surface(v)?;
+            settings.off_surface = crate::clean::parse_test_factor("--off-surface", v)?;
         }
         if o.no_jet {
             settings.drop_jet();

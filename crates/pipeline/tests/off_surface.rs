@@ -103,3 +103,22 @@ fn duplicated_points_give_no_verdict() {
     pts.push([60.5, 60.5, 5.0]);
     assert_eq!(count(&off_surface_points(&pts, R, SURFACE_FACTOR, 2)), 0);
 }
+
+#[test]
+fn a_wire_above_the_ground_is_not_off_its_own_line() {
+    // A power line (points every 0.3 spacings along x, sagging, jittered by 0.01) 10 spacings above clean ground: its
+    // nearest neighbours are collinear, a degenerate jet that must not flag it.
+    let mut pts = waves_with_strays(0.0, 0, 0.0, 1.0, 2);
+    let mut rng = SplitMix64::new(4);
+    let wire: Vec<[f64; 3]> = (0..300)
+        .map(|k| {
+            let x = 10.0 + 0.3 * k as f64;
+            let jitter = 0.02 * (rng.uniform() - 0.5);
+            [x, 60.0 + jitter, 13.0 + 0.0005 * (x - 55.0).powi(2) - jitter]
+        })
+        .collect();
+    pts.extend(&wire);
+    let flags = off_surface_points(&pts, R, SURFACE_FACTOR, 2);
+    assert_eq!(count(&flags[GRID..]), 0, "wire points flagged");
+    assert_eq!(count(&flags[..GRID]), 0);
+}

@@ -823,6 +823,22 @@ fn the_off_surface_test_finds_returns_just_above_the_ground_and_follows_its_nois
         flagged("clean.las", 0.0, &[]),
     );
     assert!(default >= off + 15, "without it {off}, with it {default}");
+    // The report says which test flagged what, in one tile or many.
+    for tiles in [&[][..], &["--tile-size", "20"][..]] {
+        let r = outlier_report(&tmp.path().join("clean.las"), tmp.path(), tiles);
+        let by = &r["outliers_by"];
+        let part = |k: &str| by[k].as_u64().unwrap();
+        assert_eq!(
+            part("network") + part("isolation") + part("off_surface"),
+            default,
+            "{r}"
+        );
+        assert_eq!(part("off_surface"), default - off, "{r}");
+        assert!(
+            r["tiles"].as_u64().unwrap() >= if tiles.is_empty() { 1 } else { 9 },
+            "{r}"
+        );
+    }
     // On ground with 0.3 m of noise they are within its spread × 24; a factor of 1.5 finds them again.
     let (off, default, eager) = (
         flagged("noisy.las", 0.3, &["--off-surface", "off"]),

@@ -283,6 +283,15 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         Some(OutlierMode::Keep) => "kept".to_string(),
         None => "not looked for".to_string(),
     };
+    let by = &report.outliers_by;
+    let mode = if report.outliers > 0 {
+        format!(
+            "network {}, isolation {}, off-surface {}; {mode}",
+            by.network, by.isolation, by.off_surface
+        )
+    } else {
+        mode
+    };
     eprintln!(
         "pointclean: clean: {} points in {:.1} s ({:.0} points/s): {} outliers ({mode}), {} moved \
          ({:.2} passes per point), {} written; radius {:.6} ({}), {} tile(s), {} worker(s){}",

@@ -22,7 +22,9 @@ pub mod tile;
 pub use cancel::Cancel;
 pub use error::{Error, Result};
 pub use network::Network;
-pub use run::{clean_file, peak_rss, CleanOptions, Event, OutlierMode, Report, NOISE_CLASSES, SCORE_ATTRIBUTE};
+pub use run::{
+    clean_file, peak_rss, CleanOptions, Event, OutlierCounts, OutlierMode, Report, NOISE_CLASSES, SCORE_ATTRIBUTE,
+};
 pub use tile::{
     clean_cloud, clean_tile, isolated_points, noise_estimate, off_surface_points, outlier_scores_at, Cleaned, Knot,
     Networks, PassSchedule, Reach, Settings, TileInput, TileStats, ISOLATION_FACTOR, ISOLATION_K, ISOLATION_REFERENCE,

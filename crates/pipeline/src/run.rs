@@ -143,6 +143,8 @@ pub struct Report {
     pub skipped_classified: u64,
     /// Points judged outliers.
     pub outliers: u64,
+    /// Of those, the ones the outlier network flags, and the ones the isolation and the off-surface tests add.
+    pub outliers_by: OutlierCounts,
     /// Outliers dropped (remove mode).
     pub removed: u64,
     /// Points written whose position changed.
@@ -179,6 +181,17 @@ pub struct Report {
     pub points_per_second: f64,
     /// Peak resident memory of the process (VmHWM), bytes, where the OS tells.
     pub peak_rss_bytes: Option<u64>,
+}
+
+/// Who flagged a run's outliers ([`Report::outliers_by`]); they sum to [`Report::outliers`].
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct OutlierCounts {
+    /// Flagged by the outlier network.
+    pub network: u64,
+    /// Added by the isolation test.
+    pub isolation: u64,
+    /// Added by the off-surface test (not also isolated).
+    pub off_surface: u64,
 }
 
 /// Wall-clock seconds per stage, and summed worker seconds per step of the clean stage.
@@ -611,6 +624,11 @@ pub fn clean_file(
         }
         report.halo_overhead = total.points as f64 / total.core.max(1) as f64;
         report.outlier_patches = total.outlier_patches;
+        report.outliers_by = OutlierCounts {
+            network: total.flagged_network as u64,
+            isolation: total.flagged_isolation as u64,
+            off_surface: total.flagged_off_surface as u64,
+        };
         report.denoise_patches = total.denoise_patches;
         report.mean_passes = total.core_passes / total.core.max(1) as f64;
         report.seconds.load = load_seconds;

@@ -411,6 +411,12 @@ pub struct TileStats {
     pub neighbour_seconds: f64,
     /// Denoising passes summed over the core points (fractional passes count their fraction; outliers 0).
     pub core_passes: f64,
+    /// Core points the outlier network flags.
+    pub flagged_network: usize,
+    /// Core points the isolation test adds to the network's.
+    pub flagged_isolation: usize,
+    /// Core points the off-surface test adds to those two.
+    pub flagged_off_surface: usize,
 }
 
 impl TileStats {
@@ -425,6 +431,9 @@ impl TileStats {
         self.denoise_seconds += o.denoise_seconds;
         self.neighbour_seconds += o.neighbour_seconds;
         self.core_passes += o.core_passes;
+        self.flagged_network += o.flagged_network;
+        self.flagged_isolation += o.flagged_isolation;
+        self.flagged_off_surface += o.flagged_off_surface;
     }
 }
 
@@ -544,6 +553,7 @@ pub fn clean_tile(
                 outlier[i] = pred[i] > s.threshold;
             }
         }
+        stats.flagged_network = outlier[..tile.core].iter().filter(|&&f| f).count();
         if s.geometric_tests() {
             let t = Instant::now();
             // Among the points the network kept: the outliers it found no longer crowd the ones it missed.
@@ -553,17 +563,19 @@ pub fn clean_tile(
                 kept.iter().map(|&i| tile.original[i]).collect(),
             );
             let sub_dist: Vec<f64> = kept.iter().map(|&i| tile.dist[i]).collect();
-            let mut flagged = vec![false; kept.len()];
-            if let Some(factor) = s.isolation {
-                let isolated = isolation(&sub, &sub_dist, m1 + eps, r, factor, s.threads);
-                flagged.iter_mut().zip(isolated).for_each(|(f, v)| *f |= v);
-            }
-            if let Some(factor) = s.off_surface {
-                let off = off_surface(&sub, &sub_dist, m1 + eps, r, factor, s.threads);
-                flagged.iter_mut().zip(off).for_each(|(f, v)| *f |= v);
-            }
+            let none = || vec![false; kept.len()];
+            let isolated = s
+                .isolation
+                .map_or_else(none, |f| isolation(&sub, &sub_dist, m1 + eps, r, f, s.threads));
+            let off = s
+                .off_surface
+                .map_or_else(none, |f| off_surface(&sub, &sub_dist, m1 + eps, r, f, s.threads));
             for (k, &i) in kept.iter().enumerate() {
-                outlier[i] |= flagged[k];
+                outlier[i] |= isolated[k] || off[k];
+                if i < tile.core {
+                    stats.flagged_isolation += isolated[k] as usize;
+                    stats.flagged_off_surface += (off[k] && !isolated[k]) as usize;
+                }
             }
             stats.neighbour_seconds += t.elapsed().as_secs_f64();
         }

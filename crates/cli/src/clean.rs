@@ -211,12 +211,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         .as_deref()
         .map(|v| parse_fraction("--outlier-radius", v))
         .transpose()?;
-    if let Some(v) = &args.isolation {
-        settings.isolation = parse_test_factor("--isolation", v)?;
-    }
-    if let Some(v) = &args.off_surface {
-        settings.off_surface = parse_test_factor("--off-surface", v)?;
-    }
+    set_outlier_tests(&mut settings, args.isolation.as_deref(), args.off_surface.as_deref())?;
     if let Some(v) = &args.denoise_radius {
         settings.set_denoise_scale(parse_fraction("--denoise-radius", v)?);
     }
@@ -314,8 +309,19 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     Ok(())
 }
 
+/// `--isolation` and `--off-surface`, where given, into `settings` (as `clean` and `bench quality` take them).
+pub fn set_outlier_tests(settings: &mut Settings, isolation: Option<&str>, off_surface: Option<&str>) -> Result<()> {
+    if let Some(v) = isolation {
+        settings.isolation = parse_test_factor("--isolation", v)?;
+    }
+    if let Some(v) = off_surface {
+        settings.off_surface = parse_test_factor("--off-surface", v)?;
+    }
+    Ok(())
+}
+
 /// `--isolation`, `--off-surface`: a factor above 1, or `off`.
-pub fn parse_test_factor(flag: &str, v: &str) -> Result<Option<f64>> {
+fn parse_test_factor(flag: &str, v: &str) -> Result<Option<f64>> {
     if v == "off" {
         return Ok(None);
     }

@@ -454,12 +454,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         crate::clean::set_iterations(&mut settings, &o.iterations, 1.0)?;
         settings.coverage = o.coverage;
         settings.threads = o.threads;
-        if let Some(v) = &o.isolation {
-            settings.isolation = crate::clean::parse_test_factor("--isolation", v)?;
-        }
-        if let Some(v) = &o.off_surface {
-            settings.off_surface = crate::clean::parse_test_factor("--off-surface", v)?;
-        }
+        crate::clean::set_outlier_tests(&mut settings, o.isolation.as_deref(), o.off_surface.as_deref())?;
         if o.no_jet {
             settings.drop_jet();
         }

@@ -37,10 +37,9 @@ pub struct PassesOptions {
     /// Denoiser patch radii to try with each count, fractions of --radius.
     #[arg(long, num_args = 1.., default_values_t = [1.0])]
     pub scales: Vec<f64>,
-    /// The schedule the `auto` column runs, as knots `σ̂/r:passes:step:scale[:jet[:points]]` by increasing σ̂/r (default:
-    /// the calibrated one; jet: the weight of the local jet in the final position, default 0; points: the jet's,
-    /// default 32): how a candidate
-    /// schedule is checked before it is built in.
+    /// The schedule the `auto` column runs, as knots `σ̂/r:passes:step:scale[:jet[:points]]` by increasing σ̂/r
+    /// (default: the calibrated one; jet: the weight of the local jet in the final position, default 0; points:
+    /// the jet's, default 32): how a candidate schedule is checked before it is built in.
     #[arg(long, num_args = 1..)]
     pub knots: Vec<String>,
     /// Denoiser: `default` (embedded) or a model directory, or a `.json` network file.

@@ -374,11 +374,9 @@ impl Reach {
         let passes = if networks.denoise.is_some() { s.iterations } else { 0 };
         // The isolation and off-surface tests read the network's verdicts up to r out, each of which reads the
         // head's reach.
-        let isolation = if s.geometric_tests() { 1.0 } else { 0.0 };
+        let tests = if s.geometric_tests() { 1.0 } else { 0.0 };
         Reach {
-            outliers: networks
-                .outliers
-                .map_or(0.0, |n| head_reach(n.config().head) + isolation),
+            outliers: networks.outliers.map_or(0.0, |n| head_reach(n.config().head) + tests),
             pass: networks.denoise.map_or(0.0, |n| head_reach(n.config().head) + 1.0),
             passes,
         }
@@ -486,8 +484,7 @@ pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -
 /// If an index of `which` is not below `xyz.len()`.
 pub fn outlier_scores_at(xyz: &[[f64; 3]], net: &Network, s: &Settings, which: &[usize]) -> Result<Vec<f32>> {
     let n = xyz.len();
-    let cloud = Cloud::new(xyz.to_vec(), (0..n as u64).collect());
-    let dist = vec![0.0; n];
+    let (cloud, dist) = whole_cloud(xyz);
     let mut need = vec![false; n];
     for &i in which {
         need[i] = true;
@@ -792,8 +789,7 @@ fn inflation_neighbours(cloud: &Cloud, dist: &[f64], margin: f64, s: &Settings) 
 /// neighbours within `radius`), as the [`PassSchedule`] reads it; its median over a cloud is what the schedule's
 /// calibration (`pointclean bench passes`) records.
 pub fn noise_estimate(xyz: &[[f64; 3]], radius: f64, threads: usize) -> Vec<f64> {
-    let cloud = Cloud::new(xyz.to_vec(), (0..xyz.len() as u64).collect());
-    let dist = vec![0.0; xyz.len()];
+    let (cloud, dist) = whole_cloud(xyz);
     let mut s = Settings::new(radius);
     s.threads = threads;
     let lists = inflation_neighbours(&cloud, &dist, 0.0, &s);
@@ -816,18 +812,18 @@ fn noise_estimates(cloud: &Cloud, lists: &Lists, dist: &[f64], fit_margin: f64, 
         if dist[i] > margin {
             return f64::NAN;
         }
-        let mut v: Vec<f64> = lists
-            .of(i)
-            .iter()
-            .map(|&j| fit[j as usize])
-            .filter(|v| !v.is_nan())
-            .collect();
-        if v.is_empty() {
-            return f64::NAN;
-        }
-        let mid = (v.len() - 1) / 2;
-        *v.select_nth_unstable_by(mid, f64::total_cmp).1
+        lower_median(lists.of(i).iter().map(|&j| fit[j as usize]))
     })
+}
+
+/// The lower median of the values that are not `NaN` (`NaN` when none is): a point's typical neighbour.
+fn lower_median(values: impl Iterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = values.filter(|v| !v.is_nan()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mid = (v.len() - 1) / 2;
+    *v.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
 /// RMS residual of the least-squares height field through `points` ([`HeightField`]), with n − 6 degrees of
@@ -941,8 +937,27 @@ pub const ISOLATION_FACTOR: f64 = 3.0;
 /// Which points of a whole cloud are isolated at patch radius `radius`: see [`Settings::isolation`]. A run tests
 /// the points its network kept, so its flags are the network's plus this function's on those points.
 pub fn isolated_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: usize) -> Vec<bool> {
-    let cloud = Cloud::new(xyz.to_vec(), (0..xyz.len() as u64).collect());
-    isolation(&cloud, &vec![0.0; xyz.len()], 0.0, radius, factor, threads)
+    let (cloud, dist) = whole_cloud(xyz);
+    isolation(&cloud, &dist, 0.0, radius, factor, threads)
+}
+
+/// A bare point list as a cloud (original index = position) and its distances to the core (every point is core):
+/// what the whole-cloud entry points (noise estimate, spot scores, geometric tests) run on.
+fn whole_cloud(xyz: &[[f64; 3]]) -> (Cloud, Vec<f64>) {
+    (
+        Cloud::new(xyz.to_vec(), (0..xyz.len() as u64).collect()),
+        vec![0.0; xyz.len()],
+    )
+}
+
+/// The distance of the [`ISOLATION_K`]-th nearest other point in `near` (a k-NN list that starts with the point
+/// itself), `cap` when the list is shorter.
+fn isolation_distance(near: &[Near], cap: f64) -> f64 {
+    if near.len() > ISOLATION_K {
+        near[ISOLATION_K].dist
+    } else {
+        cap
+    }
 }
 
 /// The isolation test of the points within `margin` of the core (false elsewhere), on the cloud's positions.
@@ -962,11 +977,7 @@ fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, thre
         }
         let (mut scratch, mut near) = (Vec::new(), Vec::new());
         cloud.knn(&cloud.xyz()[j], ISOLATION_K + 1, Some(cap), &mut scratch, &mut near);
-        if near.len() > ISOLATION_K {
-            near[ISOLATION_K].dist
-        } else {
-            cap
-        }
+        isolation_distance(&near, cap)
     });
     par_map(dist.len(), threads, |i| {
         if dist[i] > margin {
@@ -974,9 +985,7 @@ fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, thre
         }
         let (mut scratch, mut near) = (Vec::new(), Vec::new());
         cloud.knn(&cloud.xyz()[i], ISOLATION_REFERENCE, Some(cap), &mut scratch, &mut near);
-        let mut v: Vec<f64> = near.iter().map(|m| gap[m.index as usize]).collect();
-        let mid = (v.len() - 1) / 2;
-        let typical = *v.select_nth_unstable_by(mid, f64::total_cmp).1;
+        let typical = lower_median(near.iter().map(|m| gap[m.index as usize]));
         // Where most neighbours are duplicates the typical distance is 0 and says nothing: no verdict.
         typical > 0.0 && gap[i] > factor * typical
     })
@@ -991,8 +1000,8 @@ pub const SURFACE_FACTOR: f64 = 24.0;
 /// Which points of a whole cloud lie off its surface at patch radius `radius`: see [`Settings::off_surface`]. A
 /// run tests the points its network kept, so its flags are the network's plus this function's on those points.
 pub fn off_surface_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: usize) -> Vec<bool> {
-    let cloud = Cloud::new(xyz.to_vec(), (0..xyz.len() as u64).collect());
-    off_surface(&cloud, &vec![0.0; xyz.len()], 0.0, radius, factor, threads)
+    let (cloud, dist) = whole_cloud(xyz);
+    off_surface(&cloud, &dist, 0.0, radius, factor, threads)
 }
 
 /// The off-surface test of the points within `margin` of the core (false elsewhere), on the cloud's positions.
@@ -1015,11 +1024,7 @@ fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, th
         }
         let (mut scratch, mut near) = (Vec::new(), Vec::new());
         cloud.knn(&xyz[j], SURFACE_NEIGHBOURS + 1, Some(cap), &mut scratch, &mut near);
-        let spacing = if near.len() > ISOLATION_K {
-            near[ISOLATION_K].dist
-        } else {
-            cap
-        };
+        let spacing = isolation_distance(&near, cap);
         let others = near
             .iter()
             .filter(|m| m.index as usize != j)
@@ -1037,16 +1042,8 @@ fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, th
         }
         let (mut scratch, mut near) = (Vec::new(), Vec::new());
         cloud.knn(&xyz[i], SURFACE_NEIGHBOURS, Some(cap), &mut scratch, &mut near);
-        let median = |field: fn(&(f64, f64)) -> f64| {
-            let mut v: Vec<f64> = near
-                .iter()
-                .map(|m| field(&local[m.index as usize]))
-                .filter(|v| !v.is_nan())
-                .collect();
-            let mid = (v.len() - 1) / 2;
-            *v.select_nth_unstable_by(mid, f64::total_cmp).1
-        };
-        let (typical, spacing) = (median(|l| l.0), median(|l| l.1));
+        let typical = lower_median(near.iter().map(|m| local[m.index as usize].0));
+        let spacing = lower_median(near.iter().map(|m| local[m.index as usize].1));
         spacing > 0.0 && offset > spacing && offset > factor * typical
     })
 }

@@ -1,7 +1,8 @@
 //! The isolation test of the outlier stage: points standing off a surface are flagged whatever the cloud's
 //! density, the surface is not, and a region whose points are all far apart is left to the network.
 
-use pointclean_pipeline::{isolated_points, ISOLATION_FACTOR};
+use pointclean_model::{Config, Head, Stage};
+use pointclean_pipeline::{clean_cloud, isolated_points, Cleaned, Network, Networks, Settings, ISOLATION_FACTOR};
 use pointclean_spatial::SplitMix64;
 
 /// A 120 × 120 grid on z = 0 with spacing `spacing`, then `off` points 4–6 spacings above random grid points.
@@ -67,36 +68,52 @@ fn duplicated_points_do_not_make_their_neighbours_isolated() {
     );
 }
 
+/// An untrained outlier network.
+fn untrained() -> Network {
+    Network::untrained(&Config::tiny(Stage::Outliers, Head::Dense), 4).unwrap()
+}
+
+/// Settings for `nets` with both geometric tests off and the threshold at the score that `below` / `of` of the
+/// points of `pts` reach (an untrained network's verdicts: the rest are flagged), and that run's result.
+fn network_alone(pts: &[[f64; 3]], nets: &Networks, below: usize, of: usize) -> (Settings, Cleaned) {
+    let mut s = Settings::new(14.3);
+    s.isolation = None;
+    s.off_surface = None;
+    let (alone, _) = clean_cloud(pts, nets, &s).unwrap();
+    let mut scores = alone.score.clone();
+    scores.sort_by(f32::total_cmp);
+    s.threshold = scores[scores.len() * below / of];
+    let alone = clean_cloud(pts, nets, &s).unwrap().0;
+    (s, alone)
+}
+
+/// The indices of the points not in `flagged`, and those points.
+fn kept(pts: &[[f64; 3]], flagged: &[bool]) -> (Vec<usize>, Vec<[f64; 3]>) {
+    let kept: Vec<usize> = (0..pts.len()).filter(|&i| !flagged[i]).collect();
+    let sub = kept.iter().map(|&i| pts[i]).collect();
+    (kept, sub)
+}
+
 #[test]
 fn a_run_tests_isolation_among_the_points_its_network_kept() {
-    use pointclean_model::{Config, Head, Stage};
-    use pointclean_pipeline::{clean_cloud, Network, Networks, Settings};
     // Strays, and a clump of them close together: among all points the clump's members have near neighbours.
     let mut pts = grid_with_strays(1.0, 30, 8);
     let mut rng = SplitMix64::new(2);
     for _ in 0..12 {
         pts.push([60.0 + rng.uniform(), 60.0 + rng.uniform(), 5.0 + rng.uniform()]);
     }
-    let net = Network::untrained(&Config::tiny(Stage::Outliers, Head::Dense), 4).unwrap();
+    let net = untrained();
     let nets = Networks {
         outliers: Some(&net),
         denoise: None,
     };
-    let mut s = Settings::new(14.3);
-    s.isolation = None;
-    s.off_surface = None;
     // An untrained network's verdicts: the fifth of the points it scores highest.
-    let (alone, _) = clean_cloud(&pts, &nets, &s).unwrap();
-    let mut scores = alone.score.clone();
-    scores.sort_by(f32::total_cmp);
-    s.threshold = scores[scores.len() * 4 / 5];
-    let (alone, _) = clean_cloud(&pts, &nets, &s).unwrap();
+    let (mut s, alone) = network_alone(&pts, &nets, 4, 5);
     let found = alone.outlier.iter().filter(|&&f| f).count();
     assert!(found > 0 && found < pts.len(), "the network flags some points: {found}");
     s.isolation = Some(ISOLATION_FACTOR);
     let (run, _) = clean_cloud(&pts, &nets, &s).unwrap();
-    let kept: Vec<usize> = (0..pts.len()).filter(|&i| !alone.outlier[i]).collect();
-    let sub: Vec<[f64; 3]> = kept.iter().map(|&i| pts[i]).collect();
+    let (kept, sub) = kept(&pts, &alone.outlier);
     let mut expected = alone.outlier.clone();
     for (k, f) in isolated_points(&sub, 14.3, ISOLATION_FACTOR, 2).into_iter().enumerate() {
         expected[kept[k]] |= f;
@@ -107,8 +124,7 @@ fn a_run_tests_isolation_among_the_points_its_network_kept() {
 
 #[test]
 fn a_run_flags_the_union_of_the_network_and_both_tests_among_the_points_it_kept() {
-    use pointclean_model::{Config, Head, Stage};
-    use pointclean_pipeline::{clean_cloud, off_surface_points, Network, Networks, Settings, SURFACE_FACTOR};
+    use pointclean_pipeline::{off_surface_points, SURFACE_FACTOR};
     // Strays far off the grid (isolated) and a few just above it (off the surface only).
     let mut pts = grid_with_strays(1.0, 30, 8);
     let mut rng = SplitMix64::new(3);
@@ -119,26 +135,19 @@ fn a_run_flags_the_union_of_the_network_and_both_tests_among_the_points_it_kept(
             1.5 + rng.uniform(),
         ]);
     }
-    let net = Network::untrained(&Config::tiny(Stage::Outliers, Head::Dense), 4).unwrap();
+    let net = untrained();
     let nets = Networks {
         outliers: Some(&net),
         denoise: None,
     };
-    let mut s = Settings::new(14.3);
+    let defaults = Settings::new(14.3);
     assert_eq!(
-        (s.isolation, s.off_surface),
+        (defaults.isolation, defaults.off_surface),
         (Some(ISOLATION_FACTOR), Some(SURFACE_FACTOR)),
         "both by default"
     );
-    s.isolation = None;
-    s.off_surface = None;
-    let (alone, _) = clean_cloud(&pts, &nets, &s).unwrap();
-    let mut scores = alone.score.clone();
-    scores.sort_by(f32::total_cmp);
-    s.threshold = scores[scores.len() * 9 / 10];
-    let (alone, _) = clean_cloud(&pts, &nets, &s).unwrap();
-    let kept: Vec<usize> = (0..pts.len()).filter(|&i| !alone.outlier[i]).collect();
-    let sub: Vec<[f64; 3]> = kept.iter().map(|&i| pts[i]).collect();
+    let (mut s, alone) = network_alone(&pts, &nets, 9, 10);
+    let (kept, sub) = kept(&pts, &alone.outlier);
     let isolated = isolated_points(&sub, 14.3, ISOLATION_FACTOR, 2);
     let off = off_surface_points(&sub, 14.3, SURFACE_FACTOR, 2);
     assert!(

@@ -23,6 +23,17 @@ fn plane(sigma: f64, seed: u64) -> Vec<[f64; 3]> {
 /// About 640 grid points in a ball, the training density.
 const RADIUS: f64 = 14.3;
 
+fn untrained_denoiser() -> Network {
+    Network::untrained(&Config::tiny(Stage::Denoise, Head::Dense), 3).unwrap()
+}
+
+fn denoise_only(net: &Network) -> Networks<'_> {
+    Networks {
+        outliers: None,
+        denoise: Some(net),
+    }
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.retain(|x| !x.is_nan());
     let mid = (v.len() - 1) / 2;
@@ -70,11 +81,8 @@ fn the_noise_estimate_follows_the_noise_of_a_plane() {
 
 #[test]
 fn clean_input_stays_exactly_where_it_is_and_noisy_input_moves() {
-    let net = Network::untrained(&Config::tiny(Stage::Denoise, Head::Dense), 3).unwrap();
-    let networks = Networks {
-        outliers: None,
-        denoise: Some(&net),
-    };
+    let net = untrained_denoiser();
+    let networks = denoise_only(&net);
     let settings = Settings::new(RADIUS);
     assert!(settings.schedule.is_some(), "the default adapts the passes");
     let clean = plane(0.0, 1);
@@ -94,11 +102,8 @@ fn clean_input_stays_exactly_where_it_is_and_noisy_input_moves() {
 
 #[test]
 fn the_local_jet_blends_into_the_networks_positions_by_its_weight() {
-    let net = Network::untrained(&Config::tiny(Stage::Denoise, Head::Dense), 3).unwrap();
-    let networks = Networks {
-        outliers: None,
-        denoise: Some(&net),
-    };
+    let net = untrained_denoiser();
+    let networks = denoise_only(&net);
     let noisy = plane(0.05 * RADIUS, 6);
     let run = |passes: f64, jet: f64| {
         let mut s = Settings::new(RADIUS);
@@ -128,11 +133,8 @@ fn the_local_jet_blends_into_the_networks_positions_by_its_weight() {
 
 #[test]
 fn the_denoisers_patches_follow_the_scale() {
-    let net = Network::untrained(&Config::tiny(Stage::Denoise, Head::Dense), 3).unwrap();
-    let networks = Networks {
-        outliers: None,
-        denoise: Some(&net),
-    };
+    let net = untrained_denoiser();
+    let networks = denoise_only(&net);
     let noisy = plane(0.1 * RADIUS, 4);
     let run = |scale: Option<f64>| {
         let mut s = Settings::new(RADIUS);

@@ -573,6 +573,15 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
     ] {
         assert_one_line_error(&bench_passes(&["--passes", "0", "--knots", bad], &knots), bad);
     }
+    // `--max-points`: every third point of the sphere, named with its count; its noise estimate is its own.
+    let sparse = tmp.path().join("sparse.csv");
+    let o = bench_passes(&["--passes", "0", "--max-points", "1000"], &sparse);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&sparse).unwrap();
+    let noise = |r: &str| r.split(',').nth(2).unwrap().parse::<f64>().unwrap();
+    let last = text.lines().last().unwrap();
+    assert!(last.starts_with("ball (1000 points),0.01,"), "{text}");
+    assert_ne!(noise(last), noise(rows[6]), "{last} against {}", rows[6]);
     let dragon = tmp.path().join("dragon100k.xyz");
     std::fs::copy(&shape, &dragon).unwrap();
     let o = run(&["bench", "passes", "--shapes", dragon.to_str().unwrap()]);

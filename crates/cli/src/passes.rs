@@ -48,6 +48,11 @@ pub struct PassesOptions {
     /// Patch radius, a fraction of the (unit) diagonal.
     #[arg(long, default_value_t = 0.05)]
     pub radius: f64,
+    /// Use at most this many points of each shape (every k-th point): the same surface sampled more sparsely,
+    /// as a scan whose patch radius is large against its spacing is (the noise estimate reads sparser points as
+    /// noisier, `docs/MODELS.md`).
+    #[arg(long)]
+    pub max_points: Option<usize>,
     /// Seed of the noise.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -146,11 +151,14 @@ pub fn run(o: &PassesOptions) -> Result<()> {
     );
     println!("|---|---:|---:|---:|{}---:|", "---:|".repeat(grid.len()));
     for (si, path) in o.shapes.iter().enumerate() {
-        let clean = load_shape(path, None).with_context(|| format!("{}", path.display()))?;
-        let name = path
+        let clean = load_shape(path, o.max_points).with_context(|| format!("{}", path.display()))?;
+        let mut name = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
+        if o.max_points.is_some() {
+            name = format!("{name} ({} points)", clean.len());
+        }
         for (li, &level) in o.levels.iter().enumerate() {
             let mut noisy = clean.clone();
             add_gaussian_noise(

@@ -582,6 +582,36 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
     let last = text.lines().last().unwrap();
     assert!(last.starts_with("ball (1000 points),0.01,"), "{text}");
     assert_ne!(noise(last), noise(rows[6]), "{last} against {}", rows[6]);
+    // `--density`: a table that maps every wide estimate to 0 gives every point the first knot (no passes), so
+    // the `auto` column is the noisy input; `--no-density` reads the 16-point estimate alone, and the noisy
+    // sphere moves. The CSV keeps both estimates.
+    let density = tmp.path().join("density.csv");
+    for (flags, moves) in [(&["--density", "0:0", "1:0"][..], false), (&["--no-density"][..], true)] {
+        let mut args = vec!["--passes", "0"];
+        args.extend(flags);
+        let o = bench_passes(&args, &density);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let text = std::fs::read_to_string(&density).unwrap();
+        assert!(
+            text.starts_with("shape,level,noise_median,noise_p99,narrow_median,wide_median,"),
+            "{text}"
+        );
+        let lines: Vec<&str> = text.lines().collect();
+        let (input, auto) = (lines[lines.len() - 2], lines[lines.len() - 1]);
+        assert!(input.contains(",0.01,") && auto.contains(",auto,"), "{text}");
+        assert_eq!(chamfer(auto) != chamfer(input), moves, "{flags:?}: {text}");
+    }
+    for bad in [
+        &["0.1", "1:1"][..],
+        &["a:1", "1:1"],
+        &["0:0", "1:-1"],
+        &["0:0", "0:1"],
+        &["0:0"],
+    ] {
+        let mut args = vec!["--passes", "0", "--density"];
+        args.extend(bad);
+        assert_one_line_error(&bench_passes(&args, &density), "--density");
+    }
     let dragon = tmp.path().join("dragon100k.xyz");
     std::fs::copy(&shape, &dragon).unwrap();
     let o = run(&["bench", "passes", "--shapes", dragon.to_str().unwrap()]);

@@ -16,7 +16,7 @@ use pointclean_eval::metrics::cloud_distances;
 use pointclean_eval::quality::load_shape;
 use pointclean_model::Stage;
 use pointclean_pipeline::{
-    clean_cloud, models, noise_estimate, Knot, Networks, PassSchedule, Settings, JET_NEIGHBOURS,
+    clean_cloud, models, noise_estimate, Knot, Networks, NoiseEstimate, PassSchedule, Settings, JET_NEIGHBOURS,
 };
 
 /// Flags of `pointclean bench passes`.
@@ -42,6 +42,14 @@ pub struct PassesOptions {
     /// the jet's, default 32): how a candidate schedule is checked before it is built in.
     #[arg(long, num_args = 1..)]
     pub knots: Vec<String>,
+    /// The `auto` column's density correction of the noise estimate, as pairs `wide:narrow` (σ̂/r) by
+    /// increasing wide estimate (default: the calibrated one): the 16-point estimate a densely sampled surface
+    /// reads where the wide one reads `wide`.
+    #[arg(long, num_args = 1.., conflicts_with = "no_density")]
+    pub density: Vec<String>,
+    /// The `auto` column without the noise estimate's density correction (σ̂ the 16-point estimate).
+    #[arg(long)]
+    pub no_density: bool,
     /// Denoiser: `default` (embedded) or a model directory, or a `.json` network file.
     #[arg(long, default_value = "default")]
     pub model: String,
@@ -62,6 +70,19 @@ pub struct PassesOptions {
     /// CSV of every measurement.
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+/// One `--density` value: `wide:narrow`, both σ̂/r ≥ 0.
+fn parse_density(v: &str) -> Result<(f64, f64)> {
+    let pair: Vec<f64> = v
+        .split(':')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--density {v}: expected wide:narrow, two numbers"))?;
+    match pair[..] {
+        [w, n] if w.is_finite() && n.is_finite() && w >= 0.0 && n >= 0.0 => Ok((w, n)),
+        _ => bail!("--density {v}: expected wide:narrow, two numbers ≥ 0"),
+    }
 }
 
 /// One `--knots` value: `σ̂/r:passes:step:scale[:jet[:points]]`.
@@ -104,6 +125,19 @@ pub fn run(o: &PassesOptions) -> Result<()> {
     if knots.windows(2).any(|w| w[1].noise < w[0].noise) {
         bail!("--knots: σ̂/r must increase from knot to knot");
     }
+    let mut schedule = PassSchedule::calibrated();
+    if !knots.is_empty() {
+        schedule.knots = knots;
+    }
+    if o.no_density {
+        schedule.density.clear();
+    }
+    if !o.density.is_empty() {
+        schedule.density = o.density.iter().map(|v| parse_density(v)).collect::<Result<_>>()?;
+        if schedule.density.len() < 2 || schedule.density.windows(2).any(|w| w[1].0 <= w[0].0) {
+            bail!("--density: at least two pairs, the wide estimate increasing from pair to pair");
+        }
+    }
     for s in &o.shapes {
         if crate::training::is_test_shape(s) {
             bail!(
@@ -134,7 +168,9 @@ pub fn run(o: &PassesOptions) -> Result<()> {
         })
         .filter(|&(p, s, c)| p > 0.0 || (s == o.steps[0] && c == o.scales[0]))
         .collect();
-    let mut csv = String::from("shape,level,noise_median,noise_p99,passes,step,scale,mean_passes,chamfer\n");
+    let mut csv = String::from(
+        "shape,level,noise_median,noise_p99,narrow_median,wide_median,passes,step,scale,mean_passes,chamfer\n",
+    );
     let heads: Vec<String> = grid
         .iter()
         .map(|&(p, s, c)| {
@@ -146,10 +182,10 @@ pub fn run(o: &PassesOptions) -> Result<()> {
         })
         .collect();
     println!(
-        "| shape | level % | median (99th pct) σ̂/r | input | {} | auto (mean passes) |",
+        "| shape | level % | median (99th pct) σ̂/r | 16-point σ̂/r | wide σ̂/r | input | {} | auto (mean passes) |",
         heads.join(" | ")
     );
-    println!("|---|---:|---:|---:|{}---:|", "---:|".repeat(grid.len()));
+    println!("|---|---:|---:|---:|---:|---:|{}---:|", "---:|".repeat(grid.len()));
     for (si, path) in o.shapes.iter().enumerate() {
         let clean = load_shape(path, o.max_points).with_context(|| format!("{}", path.display()))?;
         let mut name = path
@@ -166,21 +202,24 @@ pub fn run(o: &PassesOptions) -> Result<()> {
                 noise_sigma(level, 1.0),
                 o.seed ^ ((si as u64) << 32) ^ li as u64,
             );
-            let mut est: Vec<f64> = noise_estimate(&noisy, o.radius, o.threads)
-                .into_iter()
-                .filter(|v| !v.is_nan())
-                .map(|v| v / o.radius)
-                .collect();
-            est.sort_by(f64::total_cmp);
-            let quantile = |q: f64| {
-                est.get(((est.len() as f64 - 1.0) * q).round() as usize)
+            let estimates = noise_estimate(&noisy, o.radius, o.threads);
+            let sorted = |f: &dyn Fn(&NoiseEstimate) -> f64| {
+                let mut v: Vec<f64> = estimates.iter().map(f).filter(|v| !v.is_nan()).collect();
+                v.sort_by(f64::total_cmp);
+                v
+            };
+            let quantile = |v: &[f64], q: f64| {
+                v.get(((v.len() as f64 - 1.0) * q).round() as usize)
                     .copied()
                     .unwrap_or(f64::NAN)
             };
-            let (median, p99) = (quantile(0.5), quantile(0.99));
+            let est = sorted(&|e| schedule.key(*e, o.radius));
+            let (median, p99) = (quantile(&est, 0.5), quantile(&est, 0.99));
+            let narrow = quantile(&sorted(&|e| e.narrow / o.radius), 0.5);
+            let wide = quantile(&sorted(&|e| e.wide / o.radius), 0.5);
             let chamfer = |xyz: &[[f64; 3]]| cloud_distances(xyz, &clean, None, o.threads).chamfer * 1e4;
             let mut line = format!(
-                "| {name} | {} | {median:.4} ({p99:.4}) | {:.4} |",
+                "| {name} | {} | {median:.4} ({p99:.4}) | {narrow:.4} | {wide:.4} | {:.4} |",
                 level * 100.0,
                 chamfer(&noisy)
             );
@@ -188,7 +227,11 @@ pub fn run(o: &PassesOptions) -> Result<()> {
                 let (out, stats) = clean_cloud(&noisy, &networks, &settings)?;
                 let c = chamfer(&out.xyz);
                 let mean = stats.core_passes / noisy.len().max(1) as f64;
-                writeln!(csv, "{name},{level},{median},{p99},{label},{step},{scale},{mean},{c}").unwrap();
+                writeln!(
+                    csv,
+                    "{name},{level},{median},{p99},{narrow},{wide},{label},{step},{scale},{mean},{c}"
+                )
+                .unwrap();
                 if label == "auto" {
                     write!(line, " {c:.4} ({mean:.2}) |").unwrap();
                 } else {
@@ -210,9 +253,7 @@ pub fn run(o: &PassesOptions) -> Result<()> {
                 run(&p.to_string(), step, scale, s)?;
             }
             let mut auto = defaults();
-            if !knots.is_empty() {
-                auto.set_schedule(PassSchedule { knots: knots.clone() });
-            }
+            auto.set_schedule(schedule.clone());
             run("auto", f64::NAN, f64::NAN, auto)?;
             println!("{line}");
             if let Some(out) = &o.out {

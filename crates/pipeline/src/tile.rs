@@ -119,7 +119,13 @@ impl Settings {
 ///
 /// The estimate σ̂ of a point is the median, over its inflation neighbours j, of the RMS residual of the
 /// least-squares quadric height field through j's [`NOISE_NEIGHBOURS`] nearest points (in their covariance
-/// frame, n − 6 degrees of freedom: a plane fit would count curvature as noise), on the input positions. The schedule maps σ̂ / r to a pass count and a step by linear
+/// frame, n − 6 degrees of freedom: a plane fit would count curvature as noise), on the input positions. Sixteen
+/// points span less surface where the sampling is denser, and at heavy noise such a fit absorbs more of the
+/// noise, so the same noise reads lower on a dense cloud than on a sparse one. The schedule's
+/// [`density`](Self::density) table corrects that: the wide estimate (the same median of fits through all of j's
+/// inflation neighbours within [`WIDE_NOISE_RADIUS`] r, a span that does not depend on the sampling) mapped to
+/// what a densely sampled surface reads, and σ̂ the lower of the two ([`key`](Self::key)): the wide fit also
+/// counts surface detail as noise, which the 16-point one does not. The schedule maps σ̂ / r to a pass count and a step by linear
 /// interpolation between its knots (constant beyond the ends). Each pass moves a point by `step` times its
 /// inflated displacement; a fractional count ends with a partial pass (1.5 passes: one pass, then half of the
 /// second). More and longer passes remove more of heavy noise and roughen light noise (`docs/MODELS.md`), so both
@@ -129,6 +135,20 @@ impl Settings {
 pub struct PassSchedule {
     /// By increasing σ̂ / r.
     pub knots: Vec<Knot>,
+    /// Density correction, `(wide, narrow)` pairs by increasing wide estimate (both in radii): the 16-point
+    /// estimate a densely sampled surface gives where the wide one reads `wide`, interpolated linearly (and
+    /// extrapolated along the last segment). Empty: σ̂ is the 16-point estimate.
+    pub density: Vec<(f64, f64)>,
+}
+
+/// The two noise estimates of a point ([`PassSchedule`] says how), in file units; `NaN` where too few
+/// neighbours were found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseEstimate {
+    /// Through the [`NOISE_NEIGHBOURS`] nearest points.
+    pub narrow: f64,
+    /// Through the points within [`WIDE_NOISE_RADIUS`] r.
+    pub wide: f64,
 }
 
 /// One point of a [`PassSchedule`].
@@ -176,6 +196,12 @@ impl Knot {
 /// Points of the local quadric fits behind the noise estimate.
 pub const NOISE_NEIGHBOURS: usize = 16;
 
+/// Radius of the wide quadric fits behind the noise estimate's density correction, a fraction of r.
+pub const WIDE_NOISE_RADIUS: f64 = 0.4;
+
+/// The fewest points a wide fit needs (fewer: no correction).
+const WIDE_NOISE_MIN_POINTS: usize = 20;
+
 /// Points of the local jet a [`Knot::jet`] blends in by default (the nearest, within the radius, on input
 /// positions).
 pub const JET_NEIGHBOURS: usize = 32;
@@ -188,6 +214,7 @@ impl PassSchedule {
     pub fn constant(passes: f64, step: f64) -> PassSchedule {
         PassSchedule {
             knots: vec![Knot::new(0.0, passes, step, 1.0)],
+            density: Vec::new(),
         }
     }
 
@@ -203,7 +230,7 @@ impl PassSchedule {
     /// passes`): light noise gets three passes in patches of 0.4 r, its final positions halfway to the local jet
     /// of 32 points; heavier noise four longer passes in patches that grow to the full radius (small patches in
     /// heavy noise lose the surface), 0.3 of the way to a jet of 100 points around 1 %, the network alone from
-    /// σ̂ / r 0.07 up.
+    /// σ̂ / r 0.07 up. The density correction maps the wide estimate to the 16-point one of `fandisk100k`.
     pub fn calibrated() -> PassSchedule {
         let knot = Knot::new;
         PassSchedule {
@@ -218,7 +245,30 @@ impl PassSchedule {
                 knot(0.070, 4.0, 2.5, 0.85).with_jet(0.0, 100.0),
                 knot(0.090, 4.0, 2.5, 1.0),
             ],
+            // `fandisk100k`, whose 16-point estimate reads highest of the densely sampled training shapes at
+            // every level (`docs/MODELS.md`): the correction lowers no dense shape's median key.
+            density: vec![
+                (0.0, 0.0),
+                (0.0296, 0.0269),
+                (0.0577, 0.0444),
+                (0.1016, 0.0603),
+                (0.1295, 0.0694),
+                (0.1515, 0.0823),
+            ],
         }
+    }
+
+    /// The key σ̂ / r this schedule reads for a point with estimates `e` at radius `r`: the 16-point estimate,
+    /// or the density-corrected wide one where that is lower.
+    pub fn key(&self, e: NoiseEstimate, r: f64) -> f64 {
+        let (narrow, wide, d) = (e.narrow / r, e.wide / r, &self.density);
+        if narrow.is_nan() || !wide.is_finite() || d.len() < 2 {
+            return narrow;
+        }
+        let i = d.windows(2).position(|p| wide <= p[1].0).unwrap_or(d.len() - 2);
+        let (a, b) = (d[i], d[i + 1]);
+        let t = if b.0 > a.0 { (wide - a.0) / (b.0 - a.0) } else { 1.0 };
+        narrow.min(a.1 + t.max(0.0) * (b.1 - a.1))
     }
 
     /// `(passes, step)` for a point whose noise estimate is `noise` radii (no passes where it has none).
@@ -601,12 +651,13 @@ pub fn clean_tile(
                 let mut passes = Vec::with_capacity(m);
                 let mut steps = Vec::with_capacity(m);
                 let mut weights = Vec::with_capacity(m);
-                for (j, &v) in noise.iter().enumerate() {
-                    jets[j] = schedule.jet_at(v / r);
-                    let (p, step) = schedule.at(v / r);
+                for (j, &e) in noise.iter().enumerate() {
+                    let v = schedule.key(e, r);
+                    jets[j] = schedule.jet_at(v);
+                    let (p, step) = schedule.at(v);
                     passes.push(p.min(reach.passes as f64));
                     steps.push(step);
-                    weights.push(scale_weights(&scales, schedule.scale_at(v / r)));
+                    weights.push(scale_weights(&scales, schedule.scale_at(v)));
                 }
                 (passes, steps, weights)
             }
@@ -785,10 +836,10 @@ fn inflation_neighbours(cloud: &Cloud, dist: &[f64], margin: f64, s: &Settings) 
     Lists { block, parts }
 }
 
-/// The noise estimate σ̂ of every point of a whole cloud (file units, `NaN` where a point has fewer than 4
-/// neighbours within `radius`), as the [`PassSchedule`] reads it; its median over a cloud is what the schedule's
-/// calibration (`pointclean bench passes`) records.
-pub fn noise_estimate(xyz: &[[f64; 3]], radius: f64, threads: usize) -> Vec<f64> {
+/// The noise estimates of every point of a whole cloud at patch radius `radius` (file units, `NaN` where a point
+/// has too few neighbours within `radius`), as the [`PassSchedule`] reads them ([`PassSchedule::key`]); their
+/// medians over a cloud are what the schedule's calibration (`pointclean bench passes`) records.
+pub fn noise_estimate(xyz: &[[f64; 3]], radius: f64, threads: usize) -> Vec<NoiseEstimate> {
     let (cloud, dist) = whole_cloud(xyz);
     let mut s = Settings::new(radius);
     s.threads = threads;
@@ -796,23 +847,54 @@ pub fn noise_estimate(xyz: &[[f64; 3]], radius: f64, threads: usize) -> Vec<f64>
     noise_estimates(&cloud, &lists, &dist, 0.0, 0.0, &s)
 }
 
-/// Noise estimates σ̂ (file units; `NaN` where a point has too few neighbours) of the points within `margin` of
+/// Noise estimates (file units; `NaN` where a point has too few neighbours) of the points within `margin` of
 /// the core, from the quadric fits of the points within `fit_margin` ([`PassSchedule`] says how).
-fn noise_estimates(cloud: &Cloud, lists: &Lists, dist: &[f64], fit_margin: f64, margin: f64, s: &Settings) -> Vec<f64> {
+fn noise_estimates(
+    cloud: &Cloud,
+    lists: &Lists,
+    dist: &[f64],
+    fit_margin: f64,
+    margin: f64,
+    s: &Settings,
+) -> Vec<NoiseEstimate> {
     let xyz = cloud.xyz();
+    let wide = WIDE_NOISE_RADIUS * s.radius;
+    let none = NoiseEstimate {
+        narrow: f64::NAN,
+        wide: f64::NAN,
+    };
     let fit = par_map(dist.len(), s.threads, |j| {
         let list = lists.of(j);
         if dist[j] > fit_margin || list.len() < 4 {
-            return f64::NAN;
+            return none;
         }
         let near = &list[..list.len().min(NOISE_NEIGHBOURS)];
-        quadric_residual(near.iter().map(|&m| xyz[m as usize]))
+        let p = xyz[j];
+        let within = list
+            .iter()
+            .take_while(|&&m| {
+                let q = xyz[m as usize];
+                (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2) <= wide * wide
+            })
+            .count();
+        NoiseEstimate {
+            narrow: quadric_residual(near.iter().map(|&m| xyz[m as usize])),
+            wide: if within >= WIDE_NOISE_MIN_POINTS {
+                HeightField::<JET_MAX_POINTS>::fit(list[..within].iter().map(|&m| xyz[m as usize])).residual()
+            } else {
+                f64::NAN
+            },
+        }
     });
     par_map(dist.len(), s.threads, |i| {
         if dist[i] > margin {
-            return f64::NAN;
+            return none;
         }
-        lower_median(lists.of(i).iter().map(|&j| fit[j as usize]))
+        let of = lists.of(i);
+        NoiseEstimate {
+            narrow: lower_median(of.iter().map(|&j| fit[j as usize].narrow)),
+            wide: lower_median(of.iter().map(|&j| fit[j as usize].wide)),
+        }
     })
 }
 

@@ -4,7 +4,7 @@
 
 use pointclean_model::{Config, Head, Stage};
 use pointclean_pipeline::{
-    clean_cloud, noise_estimate, outlier_scores_at, Knot, Network, Networks, PassSchedule, Settings,
+    clean_cloud, noise_estimate, outlier_scores_at, Knot, Network, Networks, NoiseEstimate, PassSchedule, Settings,
 };
 use pointclean_spatial::SplitMix64;
 
@@ -49,6 +49,7 @@ fn the_schedule_interpolates_between_knots_and_holds_past_the_ends() {
             knot(3.0, 2.0, 1.0, 0.4),
             knot(5.0, 4.0, 2.0, 1.0),
         ],
+        density: Vec::new(),
     };
     assert_eq!(s.at(0.0), (0.0, 1.0));
     assert_eq!(s.at(2.0), (1.0, 1.0));
@@ -68,15 +69,49 @@ fn the_schedule_interpolates_between_knots_and_holds_past_the_ends() {
 
 #[test]
 fn the_noise_estimate_follows_the_noise_of_a_plane() {
-    let flat = median(noise_estimate(&plane(0.0, 1), RADIUS, 2));
-    assert!(flat < 1e-6, "a flat grid: {flat}");
-    let mut last = flat;
+    let narrow = |e: Vec<NoiseEstimate>| median(e.into_iter().map(|e| e.narrow).collect());
+    let wide = |e: Vec<NoiseEstimate>| median(e.into_iter().map(|e| e.wide).collect());
+    let flat = noise_estimate(&plane(0.0, 1), RADIUS, 2);
+    assert!(narrow(flat.clone()) < 1e-6, "a flat grid: {}", narrow(flat.clone()));
+    assert!(wide(flat.clone()) < 1e-6, "a flat grid, wide: {}", wide(flat));
+    let (mut last, mut last_wide) = (0.0, 0.0);
     for sigma in [0.1, 0.3, 0.6] {
-        let est = median(noise_estimate(&plane(sigma, 2), RADIUS, 2));
+        let e = noise_estimate(&plane(sigma, 2), RADIUS, 2);
+        let (est, w) = (narrow(e.clone()), wide(e));
         assert!(est > 0.6 * sigma && est < 1.1 * sigma, "σ {sigma}: estimate {est}");
-        assert!(est > last, "grows with the noise");
-        last = est;
+        assert!(w > 0.8 * sigma && w < 1.1 * sigma, "σ {sigma}: wide estimate {w}");
+        assert!(est > last && w > last_wide, "grows with the noise");
+        (last, last_wide) = (est, w);
     }
+}
+
+#[test]
+fn the_density_correction_lowers_the_key_to_the_wide_estimate_and_never_raises_it() {
+    let s = PassSchedule {
+        knots: vec![Knot::new(0.0, 1.0, 1.0, 1.0)],
+        density: vec![(0.0, 0.0), (0.1, 0.05), (0.2, 0.07)],
+    };
+    let e = |narrow: f64, wide: f64| NoiseEstimate { narrow, wide };
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+    // Wide 0.15 r maps to 0.06 r: below the narrow 0.08 r (a sparse cloud), the key.
+    assert!(close(s.key(e(0.8, 1.5), 10.0), 0.06), "{}", s.key(e(0.8, 1.5), 10.0));
+    // Above the narrow 0.03 r (surface detail in the wide fit): the narrow estimate stands.
+    assert!(close(s.key(e(0.3, 1.5), 10.0), 0.03));
+    // Past the table's end, along its last segment.
+    assert!(close(s.key(e(0.9, 3.0), 10.0), 0.09));
+    assert!(
+        close(s.key(e(0.3, f64::NAN), 10.0), 0.03),
+        "no wide estimate: the narrow one"
+    );
+    assert!(s.key(e(f64::NAN, 1.0), 10.0).is_nan(), "no estimate: no key");
+    let plain = PassSchedule {
+        density: Vec::new(),
+        ..s
+    };
+    assert!(
+        close(plain.key(e(0.8, 1.5), 10.0), 0.08),
+        "no table: the narrow estimate"
+    );
 }
 
 #[test]
@@ -109,6 +144,7 @@ fn the_local_jet_blends_into_the_networks_positions_by_its_weight() {
         let mut s = Settings::new(RADIUS);
         s.set_schedule(PassSchedule {
             knots: vec![Knot::new(0.0, passes, 1.0, 1.0).with_jet(jet, 32.0)],
+            density: Vec::new(),
         });
         clean_cloud(&noisy, &networks, &s).unwrap().0.xyz
     };

@@ -99,7 +99,7 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
     // and from none to half of the local jet in their final position.
     let (_, input_points) = read_all(&input).unwrap();
     let m = noise_estimate(&input_points.xyz, 1.5, 2);
-    let mut m: Vec<f64> = m.into_iter().filter(|v| !v.is_nan()).collect();
+    let mut m: Vec<f64> = m.into_iter().map(|e| e.narrow).filter(|v| !v.is_nan()).collect();
     let mid = m.len() / 2;
     let median = *m.select_nth_unstable_by(mid, f64::total_cmp).1 / 1.5;
     let knot = Knot::new;
@@ -108,6 +108,7 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
             knot(0.5 * median, 0.0, 1.0, 0.5),
             knot(1.5 * median, 3.0, 1.5, 1.0).with_jet(0.5, 64.0),
         ],
+        density: Vec::new(),
     };
     let options = |threads, tile_size, memory_limit| {
         let mut o = options(threads, tile_size, memory_limit);

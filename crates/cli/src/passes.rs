@@ -72,13 +72,14 @@ pub struct PassesOptions {
     pub out: Option<PathBuf>,
 }
 
+/// The `:`-separated numbers of a flag's value (`None` where one is not a number).
+fn numbers(v: &str) -> Option<Vec<f64>> {
+    v.split(':').map(|x| x.trim().parse::<f64>().ok()).collect()
+}
+
 /// One `--density` value: `wide:narrow`, both σ̂/r ≥ 0.
 fn parse_density(v: &str) -> Result<(f64, f64)> {
-    let pair: Vec<f64> = v
-        .split(':')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<std::result::Result<_, _>>()
-        .map_err(|_| anyhow::anyhow!("--density {v}: expected wide:narrow, two numbers"))?;
+    let pair = numbers(v).ok_or_else(|| anyhow::anyhow!("--density {v}: expected wide:narrow, two numbers"))?;
     match pair[..] {
         [w, n] if w.is_finite() && n.is_finite() && w >= 0.0 && n >= 0.0 => Ok((w, n)),
         _ => bail!("--density {v}: expected wide:narrow, two numbers ≥ 0"),
@@ -87,13 +88,9 @@ fn parse_density(v: &str) -> Result<(f64, f64)> {
 
 /// One `--knots` value: `σ̂/r:passes:step:scale[:jet[:points]]`.
 fn parse_knot(v: &str) -> Result<Knot> {
-    let f: Vec<f64> = v
-        .split(':')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<std::result::Result<_, _>>()
-        .map_err(|_| {
-            anyhow::anyhow!("--knots {v}: expected σ̂/r:passes:step:scale[:jet[:points]], four to six numbers")
-        })?;
+    let f = numbers(v).ok_or_else(|| {
+        anyhow::anyhow!("--knots {v}: expected σ̂/r:passes:step:scale[:jet[:points]], four to six numbers")
+    })?;
     // The jet's weight and points are optional: 0 (none) and the default jet's.
     let (jet, points) = (
         f.get(4).copied().unwrap_or(0.0),

@@ -24,7 +24,7 @@ use std::time::Instant;
 
 use pointclean_model::Head;
 use pointclean_spatial::linalg::{covariance, solve, sym_eigen3};
-use pointclean_spatial::{Cloud, Near, PatchBatch, PatchOptions, PatchShape, SplitMix64, PADDING};
+use pointclean_spatial::{Cloud, Coord, Near, PatchBatch, PatchOptions, PatchShape, SplitMix64, PADDING};
 
 use crate::error::{Error, Result};
 use crate::network::Network;
@@ -647,7 +647,9 @@ pub fn clean_tile(
         let (passes, steps, weights): (Vec<f64>, Vec<f64>, Vec<(usize, f64)>) = match &s.schedule {
             None => (vec![reach.passes as f64; m], vec![1.0; m], vec![(0, 1.0); m]),
             Some(schedule) => {
-                let noise = noise_estimates(&cloud, &neighbours, &sub_dist, list_margin + eps, knn_margin + eps, s);
+                let (fit_margin, margin) = (list_margin + eps, knn_margin + eps);
+                let wide = !schedule.density.is_empty();
+                let noise = noise_estimates(&cloud, &neighbours, &sub_dist, fit_margin, margin, wide, s);
                 let mut passes = Vec::with_capacity(m);
                 let mut steps = Vec::with_capacity(m);
                 let mut weights = Vec::with_capacity(m);
@@ -844,21 +846,23 @@ pub fn noise_estimate(xyz: &[[f64; 3]], radius: f64, threads: usize) -> Vec<Nois
     let mut s = Settings::new(radius);
     s.threads = threads;
     let lists = inflation_neighbours(&cloud, &dist, 0.0, &s);
-    noise_estimates(&cloud, &lists, &dist, 0.0, 0.0, &s)
+    noise_estimates(&cloud, &lists, &dist, 0.0, 0.0, true, &s)
 }
 
 /// Noise estimates (file units; `NaN` where a point has too few neighbours) of the points within `margin` of
-/// the core, from the quadric fits of the points within `fit_margin` ([`PassSchedule`] says how).
+/// the core, from the quadric fits of the points within `fit_margin` ([`PassSchedule`] says how); the wide one
+/// only where `with_wide` (a schedule without a density table never reads it: `NaN` otherwise).
 fn noise_estimates(
     cloud: &Cloud,
     lists: &Lists,
     dist: &[f64],
     fit_margin: f64,
     margin: f64,
+    with_wide: bool,
     s: &Settings,
 ) -> Vec<NoiseEstimate> {
     let xyz = cloud.xyz();
-    let wide = WIDE_NOISE_RADIUS * s.radius;
+    let wide2 = (WIDE_NOISE_RADIUS * s.radius).powi(2);
     let none = NoiseEstimate {
         narrow: f64::NAN,
         wide: f64::NAN,
@@ -869,14 +873,13 @@ fn noise_estimates(
             return none;
         }
         let near = &list[..list.len().min(NOISE_NEIGHBOURS)];
-        let p = xyz[j];
-        let within = list
-            .iter()
-            .take_while(|&&m| {
-                let q = xyz[m as usize];
-                (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2) <= wide * wide
-            })
-            .count();
+        let within = if with_wide {
+            list.iter()
+                .take_while(|&&m| f64::dist2(&xyz[j], &xyz[m as usize]) <= wide2)
+                .count()
+        } else {
+            0
+        };
         NoiseEstimate {
             narrow: quadric_residual(near.iter().map(|&m| xyz[m as usize])),
             wide: if within >= WIDE_NOISE_MIN_POINTS {
@@ -893,7 +896,11 @@ fn noise_estimates(
         let of = lists.of(i);
         NoiseEstimate {
             narrow: lower_median(of.iter().map(|&j| fit[j as usize].narrow)),
-            wide: lower_median(of.iter().map(|&j| fit[j as usize].wide)),
+            wide: if with_wide {
+                lower_median(of.iter().map(|&j| fit[j as usize].wide))
+            } else {
+                f64::NAN
+            },
         }
     })
 }

@@ -612,6 +612,22 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
         args.extend(bad);
         assert_one_line_error(&bench_passes(&args, &density), "--density");
     }
+    // `--no-sparse-jet`: the sphere thinned to 1,000 points reads its 16-point estimate above its
+    // density-corrected key, so the extra jet moves its `auto` column; without it the column is another.
+    let jets = tmp.path().join("jets.csv");
+    let auto_of = |flags: &[&str]| {
+        let mut args = vec!["--passes", "0", "--max-points", "1000"];
+        args.extend(flags);
+        let o = bench_passes(&args, &jets);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let text = std::fs::read_to_string(&jets).unwrap();
+        chamfer(text.lines().last().unwrap())
+    };
+    assert_ne!(
+        auto_of(&[]),
+        auto_of(&["--no-sparse-jet"]),
+        "the extra jet on the sparse sphere"
+    );
     let dragon = tmp.path().join("dragon100k.xyz");
     std::fs::copy(&shape, &dragon).unwrap();
     let o = run(&["bench", "passes", "--shapes", dragon.to_str().unwrap()]);

@@ -39,7 +39,8 @@ pub struct PassesOptions {
     pub scales: Vec<f64>,
     /// The schedule the `auto` column runs, as knots `σ̂/r:passes:step:scale[:jet[:points]]` by increasing σ̂/r
     /// (default: the calibrated one; jet: the weight of the local jet in the final position, default 0; points:
-    /// the jet's, default 32): how a candidate schedule is checked before it is built in.
+    /// the jet's, default 32): how a candidate schedule is checked before it is built in. The knots alone, without
+    /// the calibrated extra jet where the points are sparse (its keys are the calibrated knots').
     #[arg(long, num_args = 1..)]
     pub knots: Vec<String>,
     /// The `auto` column's density correction of the noise estimate, as pairs `wide:narrow` (σ̂/r) by
@@ -50,6 +51,10 @@ pub struct PassesOptions {
     /// The `auto` column without the noise estimate's density correction (σ̂ the 16-point estimate).
     #[arg(long)]
     pub no_density: bool,
+    /// The `auto` column without the extra jet where the points are sparse (the calibrated knots' jet weights
+    /// alone; `--knots` leaves it out anyway).
+    #[arg(long)]
+    pub no_sparse_jet: bool,
     /// Denoiser: `default` (embedded) or a model directory, or a `.json` network file.
     #[arg(long, default_value = "default")]
     pub model: String,
@@ -124,10 +129,15 @@ pub fn run(o: &PassesOptions) -> Result<()> {
     }
     let mut schedule = PassSchedule::calibrated();
     if !knots.is_empty() {
+        // The calibrated sparse jet's keys are the calibrated knots' (where their jet starts and ends).
         schedule.knots = knots;
+        schedule.sparse_jet = None;
     }
     if o.no_density {
         schedule.density.clear();
+    }
+    if o.no_sparse_jet {
+        schedule.sparse_jet = None;
     }
     if !o.density.is_empty() {
         schedule.density = o.density.iter().map(|v| parse_density(v)).collect::<Result<_>>()?;

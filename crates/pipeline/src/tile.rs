@@ -139,6 +139,48 @@ pub struct PassSchedule {
     /// estimate a densely sampled surface gives where the wide one reads `wide`, interpolated linearly (and
     /// extrapolated along the last segment). Empty: σ̂ is the 16-point estimate.
     pub density: Vec<(f64, f64)>,
+    /// More of the local jet where the points are sparse; `None`: the knots' weights alone.
+    pub sparse_jet: Option<SparseJet>,
+}
+
+/// More of the local jet where the sampling is sparse. The denoiser loses detail on sparsely sampled surfaces,
+/// where the jet holds up (`docs/MODELS.md`). Sparseness is the ratio of a point's 16-point noise estimate to its
+/// key ([`PassSchedule::key`]; 1 where the points are dense): as it goes from `ratio.0` to `ratio.1`, the jet's
+/// weight and points go linearly from the knots' towards `weight` and `points` (a weight is never lowered). Only
+/// where the knots already blend the jet in: the share grows from 0 to 1 as the key goes from `keys[0]` to
+/// `keys[1]` and falls back to 0 from `keys[2]` to `keys[3]`, so a point the knots give no passes stays where it
+/// is, and heavy noise (where the jet rounds edges off) keeps the knots' weights.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SparseJet {
+    /// Ratios (16-point estimate / key) where the extra weight starts and where it is whole.
+    pub ratio: (f64, f64),
+    /// Keys (σ̂ / r, increasing) bounding where it applies: rising over the first two, falling over the last two.
+    pub keys: [f64; 4],
+    /// Weight of the jet where whole.
+    pub weight: f64,
+    /// Points of the jet where whole.
+    pub points: f64,
+}
+
+impl SparseJet {
+    /// The share (0–1) of the extra weight a point with key `key` and ratio `ratio` gets.
+    fn share(&self, key: f64, ratio: f64) -> f64 {
+        let ramp = |x: f64, a: f64, b: f64| {
+            if b > a {
+                ((x - a) / (b - a)).clamp(0.0, 1.0)
+            } else {
+                f64::from(u8::from(x >= a))
+            }
+        };
+        let [k0, k1, k2, k3] = self.keys;
+        let on_key = ramp(key, k0, k1).min(1.0 - ramp(key, k2, k3));
+        let on_ratio = ramp(ratio, self.ratio.0, self.ratio.1);
+        if on_key.is_nan() || on_ratio.is_nan() {
+            0.0
+        } else {
+            on_key * on_ratio
+        }
+    }
 }
 
 /// The two noise estimates of a point ([`PassSchedule`] says how), in file units; `NaN` where too few
@@ -202,6 +244,16 @@ pub const WIDE_NOISE_RADIUS: f64 = 0.4;
 /// The fewest points a wide fit needs (fewer: no correction).
 const WIDE_NOISE_MIN_POINTS: usize = 20;
 
+/// The calibrated schedule's [`SparseJet`], set on the training shapes at full density and a third of their
+/// points (`docs/MODELS.md`): whole at a ratio of 1.15 (sparse `column` at 1 % reads 1.14), 0.6 of the way to a
+/// jet of 64 points, between the knots where the jet starts (0.020–0.028) and where it ends (0.061–0.070).
+pub const SPARSE_JET: SparseJet = SparseJet {
+    ratio: (1.0, 1.15),
+    keys: [0.020, 0.028, 0.061, 0.070],
+    weight: 0.6,
+    points: 64.0,
+};
+
 /// Points of the local jet a [`Knot::jet`] blends in by default (the nearest, within the radius, on input
 /// positions).
 pub const JET_NEIGHBOURS: usize = 32;
@@ -215,6 +267,7 @@ impl PassSchedule {
         PassSchedule {
             knots: vec![Knot::new(0.0, passes, step, 1.0)],
             density: Vec::new(),
+            sparse_jet: None,
         }
     }
 
@@ -230,7 +283,8 @@ impl PassSchedule {
     /// passes`): light noise gets three passes in patches of 0.4 r, its final positions halfway to the local jet
     /// of 32 points; heavier noise four longer passes in patches that grow to the full radius (small patches in
     /// heavy noise lose the surface), 0.3 of the way to a jet of 100 points around 1 %, the network alone from
-    /// σ̂ / r 0.07 up. The density correction maps the wide estimate to the 16-point one of `fandisk100k`.
+    /// σ̂ / r 0.07 up. The density correction maps the wide estimate to the 16-point one of `fandisk100k`; where
+    /// the points are sparse, more of the jet ([`SPARSE_JET`]).
     pub fn calibrated() -> PassSchedule {
         let knot = Knot::new;
         PassSchedule {
@@ -255,7 +309,28 @@ impl PassSchedule {
                 (0.1295, 0.0694),
                 (0.1515, 0.0823),
             ],
+            sparse_jet: Some(SPARSE_JET),
         }
+    }
+
+    /// The weight of the local jet in the final position of a point with noise estimates `e` at radius `r`, and
+    /// the jet's points: the knots' at its key ([`jet_at`](Self::jet_at)), raised where the points are sparse
+    /// ([`SparseJet`]).
+    pub fn jet_for(&self, e: NoiseEstimate, r: f64) -> (f64, usize) {
+        let key = self.key(e, r);
+        let (w, points) = self.jet_at(key);
+        let Some(sj) = self.sparse_jet else {
+            return (w, points);
+        };
+        let t = sj.share(key, e.narrow / r / key);
+        if t <= 0.0 || sj.weight <= w {
+            return (w, points);
+        }
+        let p = (points as f64 + t * (sj.points - points as f64)).round();
+        (
+            (w + t * (sj.weight - w)).clamp(0.0, 1.0),
+            p.clamp(10.0, JET_MAX_POINTS as f64) as usize,
+        )
     }
 
     /// The key σ̂ / r this schedule reads for a point with estimates `e` at radius `r`: the 16-point estimate,
@@ -386,6 +461,7 @@ impl Settings {
             for k in &mut schedule.knots {
                 k.jet = 0.0;
             }
+            schedule.sparse_jet = None;
         }
     }
 
@@ -655,7 +731,7 @@ pub fn clean_tile(
                 let mut weights = Vec::with_capacity(m);
                 for (j, &e) in noise.iter().enumerate() {
                     let v = schedule.key(e, r);
-                    jets[j] = schedule.jet_at(v);
+                    jets[j] = schedule.jet_for(e, r);
                     let (p, step) = schedule.at(v);
                     passes.push(p.min(reach.passes as f64));
                     steps.push(step);

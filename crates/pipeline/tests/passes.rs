@@ -5,6 +5,7 @@
 use pointclean_model::{Config, Head, Stage};
 use pointclean_pipeline::{
     clean_cloud, noise_estimate, outlier_scores_at, Knot, Network, Networks, NoiseEstimate, PassSchedule, Settings,
+    SparseJet,
 };
 use pointclean_spatial::SplitMix64;
 
@@ -50,6 +51,7 @@ fn the_schedule_interpolates_between_knots_and_holds_past_the_ends() {
             knot(5.0, 4.0, 2.0, 1.0),
         ],
         density: Vec::new(),
+        sparse_jet: None,
     };
     assert_eq!(s.at(0.0), (0.0, 1.0));
     assert_eq!(s.at(2.0), (1.0, 1.0));
@@ -90,6 +92,7 @@ fn the_density_correction_lowers_the_key_to_the_wide_estimate_and_never_raises_i
     let s = PassSchedule {
         knots: vec![Knot::new(0.0, 1.0, 1.0, 1.0)],
         density: vec![(0.0, 0.0), (0.1, 0.05), (0.2, 0.07)],
+        sparse_jet: None,
     };
     let e = |narrow: f64, wide: f64| NoiseEstimate { narrow, wide };
     let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
@@ -106,12 +109,106 @@ fn the_density_correction_lowers_the_key_to_the_wide_estimate_and_never_raises_i
     assert!(s.key(e(f64::NAN, 1.0), 10.0).is_nan(), "no estimate: no key");
     let plain = PassSchedule {
         density: Vec::new(),
+        sparse_jet: None,
         ..s
     };
     assert!(
         close(plain.key(e(0.8, 1.5), 10.0), 0.08),
         "no table: the narrow estimate"
     );
+}
+
+#[test]
+fn the_sparse_jet_raises_the_jet_only_where_the_knots_blend_it_in() {
+    let knot = Knot::new;
+    // The jet from key 0.02 (weight 0 there) to 0.03 (0.5), none again from 0.07.
+    let s = PassSchedule {
+        knots: vec![
+            knot(0.02, 1.0, 1.0, 0.4),
+            knot(0.03, 3.0, 1.0, 0.4).with_jet(0.5, 32.0),
+            knot(0.06, 4.0, 2.0, 0.6).with_jet(0.2, 100.0),
+            knot(0.07, 4.0, 2.0, 1.0).with_jet(0.0, 100.0),
+        ],
+        density: Vec::new(),
+        sparse_jet: Some(SparseJet {
+            ratio: (1.0, 1.2),
+            keys: [0.02, 0.03, 0.06, 0.07],
+            weight: 0.6,
+            points: 64.0,
+        }),
+    };
+    let r = 10.0;
+    // Without a density table the key is the 16-point estimate itself (ratio 1): the knots' weights.
+    let e = |key: f64| NoiseEstimate {
+        narrow: key * r,
+        wide: f64::NAN,
+    };
+    for key in [0.01, 0.025, 0.045, 0.065, 0.09] {
+        assert_eq!(s.jet_for(e(key), r), s.jet_at(key), "dense, key {key}");
+    }
+    // A sparse point: its 16-point estimate 1.2× its (density-corrected) key.
+    let sparse = |key: f64| {
+        let corrected = PassSchedule {
+            density: vec![(0.0, 0.0), (1.0, key)],
+            ..s.clone()
+        };
+        corrected.jet_for(
+            NoiseEstimate {
+                narrow: 1.2 * key * r,
+                wide: r,
+            },
+            r,
+        )
+    };
+    // (key, weight and points expected): whole between the ramps; no passes, no jet; none where the jet starts;
+    // heavy noise keeps the knots'; halfway up the first ramp (knots' 0.25 with 32 points, half of the way to 0.6
+    // with 64) and halfway down the last (knots' 0.1 with 100 points, half of the way).
+    for (key, (weight, points)) in [
+        (0.045, (0.6, 64)),
+        (0.015, (0.0, 32)),
+        (0.02, (0.0, 32)),
+        (0.09, (0.0, 100)),
+        (0.025, (0.425, 48)),
+        (0.065, (0.35, 82)),
+    ] {
+        let (w, p) = sparse(key);
+        assert!((w - weight).abs() < 1e-12 && p == points, "key {key}: {:?}", (w, p));
+    }
+    // A weight is never lowered, and a schedule without it is the knots' alone.
+    let heavy = PassSchedule {
+        knots: vec![knot(0.0, 3.0, 1.0, 0.4).with_jet(0.8, 32.0)],
+        density: vec![(0.0, 0.0), (1.0, 0.045)],
+        ..s.clone()
+    };
+    assert_eq!(
+        heavy.jet_for(
+            NoiseEstimate {
+                narrow: 1.2 * 0.045 * r,
+                wide: r
+            },
+            r
+        ),
+        (0.8, 32)
+    );
+    let plain = PassSchedule {
+        sparse_jet: None,
+        density: vec![(0.0, 0.0), (1.0, 0.045)],
+        ..s.clone()
+    };
+    assert_eq!(
+        plain.jet_for(
+            NoiseEstimate {
+                narrow: 1.2 * 0.045 * r,
+                wide: r
+            },
+            r
+        ),
+        s.jet_at(0.045)
+    );
+    assert!(PassSchedule::calibrated().sparse_jet.is_some());
+    let mut settings = Settings::new(1.0);
+    settings.drop_jet();
+    assert_eq!(settings.schedule.unwrap().sparse_jet, None, "--no-jet drops it too");
 }
 
 #[test]
@@ -145,6 +242,7 @@ fn the_local_jet_blends_into_the_networks_positions_by_its_weight() {
         s.set_schedule(PassSchedule {
             knots: vec![Knot::new(0.0, passes, 1.0, 1.0).with_jet(jet, 32.0)],
             density: Vec::new(),
+            sparse_jet: None,
         });
         clean_cloud(&noisy, &networks, &s).unwrap().0.xyz
     };

@@ -109,6 +109,7 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
             knot(1.5 * median, 3.0, 1.5, 1.0).with_jet(0.5, 64.0),
         ],
         density: Vec::new(),
+        sparse_jet: None,
     };
     let options = |threads, tile_size, memory_limit| {
         let mut o = options(threads, tile_size, memory_limit);

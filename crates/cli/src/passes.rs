@@ -39,8 +39,8 @@ pub struct PassesOptions {
     pub scales: Vec<f64>,
     /// The schedule the `auto` column runs, as knots `σ̂/r:passes:step:scale[:jet[:points]]` by increasing σ̂/r
     /// (default: the calibrated one; jet: the weight of the local jet in the final position, default 0; points:
-    /// the jet's, default 32): how a candidate schedule is checked before it is built in. The knots alone, without
-    /// the calibrated extra jet where the points are sparse (its keys are the calibrated knots').
+    /// the jet's, default 32): how a candidate schedule is checked before it is built in. Without the calibrated
+    /// extra jet where the points are sparse (its keys are the calibrated knots'); the density correction stays.
     #[arg(long, num_args = 1..)]
     pub knots: Vec<String>,
     /// The `auto` column's density correction of the noise estimate, as pairs `wide:narrow` (σ̂/r) by

@@ -317,7 +317,11 @@ impl PassSchedule {
     /// the jet's points: the knots' at its key ([`jet_at`](Self::jet_at)), raised where the points are sparse
     /// ([`SparseJet`]).
     pub fn jet_for(&self, e: NoiseEstimate, r: f64) -> (f64, usize) {
-        let key = self.key(e, r);
+        self.jet_with_key(e, self.key(e, r), r)
+    }
+
+    /// [`jet_for`](Self::jet_for) for a point whose key ([`key`](Self::key)) the caller already has.
+    fn jet_with_key(&self, e: NoiseEstimate, key: f64, r: f64) -> (f64, usize) {
         let (w, points) = self.jet_at(key);
         let Some(sj) = self.sparse_jet else {
             return (w, points);
@@ -731,7 +735,7 @@ pub fn clean_tile(
                 let mut weights = Vec::with_capacity(m);
                 for (j, &e) in noise.iter().enumerate() {
                     let v = schedule.key(e, r);
-                    jets[j] = schedule.jet_for(e, r);
+                    jets[j] = schedule.jet_with_key(e, v, r);
                     let (p, step) = schedule.at(v);
                     passes.push(p.min(reach.passes as f64));
                     steps.push(step);

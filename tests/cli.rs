@@ -933,3 +933,71 @@ fn bench_quality_runs_the_levels_it_is_given() {
         "only the one denoising level, no outlier sets: {rows:?}"
     );
 }
+
+#[test]
+fn a_cloud_that_reads_noise_free_is_not_denoised_unless_asked() {
+    // A 100 × 100 grid (spacing 1) on z = 0 with ripples of a 2.5-spacing wavelength over x ≥ 50: detail that
+    // reads as noise to the local estimate, on a cloud whose other half reads noise-free.
+    let tmp = tempfile::tempdir().unwrap();
+    let input = tmp.path().join("rippled.xyz");
+    let k = std::f64::consts::TAU / 2.5;
+    let mut text = String::new();
+    for i in 0..10_000 {
+        let (x, y) = ((i % 100) as f64, (i / 100) as f64);
+        let z = if x >= 50.0 {
+            0.5 * (k * x).sin() * (k * y).sin()
+        } else {
+            0.0
+        };
+        text += &format!("{x} {y} {z}\n");
+    }
+    std::fs::write(&input, &text).unwrap();
+    let clean = |extra: &[&str]| -> (String, String, serde_json::Value) {
+        let out = tmp.path().join("out.xyz");
+        let report = tmp.path().join("report.json");
+        let mut args = vec![
+            "clean",
+            input.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--no-outliers",
+        ];
+        args.extend(["--radius", "14", "--report", report.to_str().unwrap()]);
+        args.extend(extra);
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let r = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        (stderr(&o), std::fs::read_to_string(&out).unwrap(), r)
+    };
+    let (err, out, report) = clean(&[]);
+    assert!(
+        err.contains("0 moved (not denoised: ") && err.contains("--noise-free off"),
+        "{err}"
+    );
+    let share = report["noise_free_share"].as_f64().unwrap();
+    assert!(share > 0.3 && share < 0.7, "{share}");
+    assert_eq!(report["iterations"], 0);
+    let values = |s: &str| -> Vec<f64> { s.split_whitespace().filter_map(|t| t.parse().ok()).collect() };
+    assert_eq!(values(&out), values(&text), "every point where it was");
+    // Off, or a share above what the cloud reads: the ripples are denoised.
+    for extra in [&["--noise-free", "off"][..], &["--noise-free", "0.9"]] {
+        let (err, out, report) = clean(extra);
+        assert!(
+            err.contains("passes per point") && report["moved"].as_u64().unwrap() > 1000,
+            "{err}"
+        );
+        assert_ne!(values(&out), values(&text));
+        assert_eq!(report["noise_free_share"].is_null(), extra[1] == "off");
+    }
+    // A fixed pass count denoises every cloud; the flag then makes no sense.
+    let out = tmp.path().join("fixed.xyz");
+    for (flags, needle) in [
+        (&["--iterations", "2", "--noise-free", "0.2"][..], "--iterations auto"),
+        (&["--noise-free", "1.5"], "(0, 1]"),
+    ] {
+        let mut args = vec!["clean", input.to_str().unwrap(), "-o", out.to_str().unwrap()];
+        args.extend(flags);
+        assert_one_line_error(&run(&args), needle);
+        assert!(!out.exists());
+    }
+}

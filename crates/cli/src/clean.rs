@@ -102,6 +102,11 @@ pub struct CleanArgs {
     /// around them (and than the spacing), or `off` [default: 24]
     #[arg(long)]
     pub off_surface: Option<String>,
+    /// Denoiser: leave the cloud undenoised when at least this share of its points reads noise-free (within
+    /// 0.005 r of their local surface), or `off` to denoise whatever it reads. What reads as noise on such a cloud
+    /// is detail (vegetation over clean ground, ornaments). Only with `--iterations auto` [default: 0.1]
+    #[arg(long)]
+    pub noise_free: Option<String>,
     /// Denoiser: final positions from the network alone, without the local jet blended in at light noise.
     #[arg(long)]
     pub no_jet: bool,
@@ -212,6 +217,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         .map(|v| parse_fraction("--outlier-radius", v))
         .transpose()?;
     set_outlier_tests(&mut settings, args.isolation.as_deref(), args.off_surface.as_deref())?;
+    set_noise_free(&mut settings, args.noise_free.as_deref())?;
     if let Some(v) = &args.denoise_radius {
         settings.set_denoise_scale(parse_fraction("--denoise-radius", v)?);
     }
@@ -287,15 +293,21 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     } else {
         mode
     };
+    let passes = match report.noise_free_share {
+        Some(share) if report.iterations == 0 => format!(
+            "not denoised: {:.0} % of the sample reads noise-free; --noise-free off denoises it",
+            100.0 * share
+        ),
+        _ => format!("{:.2} passes per point", report.mean_passes),
+    };
     eprintln!(
         "pointclean: clean: {} points in {:.1} s ({:.0} points/s): {} outliers ({mode}), {} moved \
-         ({:.2} passes per point), {} written; radius {:.6} ({}), {} tile(s), {} worker(s){}",
+         ({passes}), {} written; radius {:.6} ({}), {} tile(s), {} worker(s){}",
         report.points_in,
         report.seconds.total,
         report.points_per_second,
         report.outliers,
         report.moved,
-        report.mean_passes,
         report.points_out,
         report.radius,
         report.radius_reason,
@@ -316,6 +328,24 @@ pub fn set_outlier_tests(settings: &mut Settings, isolation: Option<&str>, off_s
     }
     if let Some(v) = off_surface {
         settings.off_surface = parse_test_factor("--off-surface", v)?;
+    }
+    Ok(())
+}
+
+/// `--noise-free`, where given, into `settings` (as `clean` and `bench quality` take it): a share in (0, 1], or
+/// `off`.
+pub fn set_noise_free(settings: &mut Settings, value: Option<&str>) -> Result<()> {
+    let Some(v) = value else {
+        return Ok(());
+    };
+    let share = match v.parse::<f64>() {
+        _ if v == "off" => None,
+        Ok(f) if f > 0.0 && f <= 1.0 => Some(f),
+        _ => anyhow::bail!("--noise-free {v}: expected a share of the points in (0, 1] or `off`"),
+    };
+    match &mut settings.schedule {
+        Some(schedule) if schedule.noise_free.is_some() => schedule.noise_free = share,
+        _ => anyhow::bail!("--noise-free {v}: only with --iterations auto (a fixed count denoises every cloud)"),
     }
     Ok(())
 }

@@ -361,6 +361,9 @@ pub struct BenchOptions {
     /// Our outlier stage's off-surface factor, or `off` (as `clean --off-surface`) [default: 24]
     #[arg(long)]
     pub off_surface: Option<String>,
+    /// Our denoiser's noise-free share, or `off` (as `clean --noise-free`) [default: 0.1]
+    #[arg(long)]
+    pub noise_free: Option<String>,
     /// Our denoiser without the local jet blended in at light noise (as `clean --no-jet`).
     #[arg(long)]
     pub no_jet: bool,
@@ -455,6 +458,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         settings.coverage = o.coverage;
         settings.threads = o.threads;
         crate::clean::set_outlier_tests(&mut settings, o.isolation.as_deref(), o.off_surface.as_deref())?;
+        crate::clean::set_noise_free(&mut settings, o.noise_free.as_deref())?;
         if o.no_jet {
             settings.drop_jet();
         }
@@ -463,18 +467,22 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
             && o.coverage == 4.0
             && o.isolation.is_none()
             && o.off_surface.is_none()
+            && o.noise_free.is_none()
             && !o.no_jet;
         Some(Ours {
             name: if default {
                 "pointcleannet".into()
             } else {
                 format!(
-                    "pointcleannet ({}, {} it, coverage {}, isolation {}, off-surface {}{})",
+                    "pointcleannet ({}, {} it, coverage {}, isolation {}, off-surface {}{}{})",
                     o.model,
                     o.iterations,
                     o.coverage,
                     settings.isolation.map_or("off".into(), |f| f.to_string()),
                     settings.off_surface.map_or("off".into(), |f| f.to_string()),
+                    o.noise_free
+                        .as_ref()
+                        .map_or(String::new(), |v| format!(", noise-free {v}")),
                     if o.no_jet { ", no jet" } else { "" }
                 )
             },

@@ -27,7 +27,7 @@ pub use run::{
 };
 pub use tile::{
     clean_cloud, clean_tile, isolated_points, noise_estimate, off_surface_points, outlier_scores_at, Cleaned, Knot,
-    Networks, NoiseEstimate, PassSchedule, Reach, Settings, SparseJet, TileInput, TileStats, ISOLATION_FACTOR,
-    ISOLATION_K, ISOLATION_REFERENCE, JET_NEIGHBOURS, NOISE_NEIGHBOURS, SPARSE_JET, SURFACE_FACTOR, SURFACE_NEIGHBOURS,
-    WIDE_NOISE_RADIUS,
+    Networks, NoiseEstimate, NoiseFreeCheck, PassSchedule, Reach, Settings, SparseJet, TileInput, TileStats,
+    ISOLATION_FACTOR, ISOLATION_K, ISOLATION_REFERENCE, JET_NEIGHBOURS, NOISE_FREE_KEY, NOISE_FREE_SHARE,
+    NOISE_NEIGHBOURS, SPARSE_JET, SURFACE_FACTOR, SURFACE_NEIGHBOURS, WIDE_NOISE_RADIUS,
 };

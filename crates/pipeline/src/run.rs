@@ -1,7 +1,8 @@
 //! `clean_file`: the streaming run over a file, as stages joined by bounded channels.
 //!
-//! 1. **scan** (reader thread → main): bounds, count and a sample for the radius; points already classified as
-//!    noise are set aside when asked.
+//! 1. **scan** (reader thread → main): bounds, count and a sample for the radius and for the noise-free check
+//!    ([`Settings::noise_free_check`]: a cloud that reads noise-free is not denoised); points already classified
+//!    as noise are set aside when asked.
 //! 2. **bin** (reader thread → main): every point into its tile's spill file ([`SpillWriter`]).
 //! 3. **clean** (`workers` threads): each takes the next tile, loads core + halo, runs [`clean_tile`], writes the
 //!    core results to the results spill and reports to the main thread over a bounded channel. Planned tiles use
@@ -167,6 +168,9 @@ pub struct Report {
     pub workers: usize,
     /// Denoising passes: the most a point can get (the halo allows for them).
     pub iterations: usize,
+    /// Share of the scan's sample that reads noise-free (`Settings::noise_free_check`); `None` where the check
+    /// did not run. At least `Settings::noise_free`: the cloud was not denoised (`iterations` 0).
+    pub noise_free_share: Option<f64>,
     /// Denoising passes per written point, on average (the pass schedule gives each point its own count).
     pub mean_passes: f64,
     /// Points loaded into tiles (core + halo) over core points.
@@ -199,6 +203,8 @@ pub struct OutlierCounts {
 pub struct StageSeconds {
     /// Bounds and sample.
     pub scan: f64,
+    /// The noise-free check on the sample (`Settings::noise_free_check`; 0 where it did not run).
+    pub noise_check: f64,
     /// Binning into tiles.
     pub bin: f64,
     /// Cleaning the tiles (wall clock).
@@ -452,9 +458,24 @@ pub fn clean_file(
                 choice.reason
             )));
         }
-        drop(sample);
         let mut settings = options.settings.clone();
         settings.radius = choice.radius;
+        // A cloud that reads noise-free is not denoised (`Settings::noise_free`), judged on the sample.
+        if networks.denoise.is_some() {
+            let t = Instant::now();
+            // Every thread (the verdict does not depend on them); the tiles' share is set below.
+            settings.threads = options.threads.max(1);
+            let check = settings.noise_free_check(&sample);
+            report.seconds.noise_check = t.elapsed().as_secs_f64();
+            if let Some(check) = check {
+                report.noise_free_share = Some(check.share);
+                if check.noise_free {
+                    settings.iterations = 0;
+                    report.iterations = 0;
+                }
+            }
+        }
+        drop(sample);
         report.radius = choice.radius;
         report.radius_reason = choice.reason.clone();
         report.outlier_radius = networks.outliers.map_or(0.0, |n| settings.outlier_patch_radius(n));

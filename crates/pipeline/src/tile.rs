@@ -106,6 +106,33 @@ impl Settings {
         self.radius * self.outlier_radius.unwrap_or(net.patch_scale())
     }
 
+    /// Does the cloud that `sample` is drawn from read noise-free ([`PassSchedule::noise_free`])? `None` where
+    /// the check does not run (no schedule, no passes, or a schedule without the check); otherwise the share of the sample's points
+    /// whose key reads below [`NOISE_FREE_KEY`] and whether that is enough to leave the cloud undenoised. The same
+    /// sample gives the same verdict whatever the threads.
+    pub fn noise_free_check(&self, sample: &[[f64; 3]]) -> Option<NoiseFreeCheck> {
+        let schedule = self.schedule.as_ref()?;
+        let least = schedule.noise_free?;
+        if self.iterations == 0 {
+            return None;
+        }
+        let keys: Vec<f64> = noise_estimate(sample, self.radius, self.threads)
+            .into_iter()
+            .map(|e| schedule.key(e, self.radius))
+            .filter(|k| !k.is_nan())
+            .collect();
+        let clean = keys.iter().filter(|&&k| k < NOISE_FREE_KEY).count();
+        let share = if keys.is_empty() {
+            0.0
+        } else {
+            clean as f64 / keys.len() as f64
+        };
+        Some(NoiseFreeCheck {
+            share,
+            noise_free: share >= least,
+        })
+    }
+
     /// The settings the outlier pass of `net` cuts its patches with.
     fn outlier_pass(&self, net: &Network) -> Settings {
         Settings {
@@ -114,6 +141,26 @@ impl Settings {
         }
     }
 }
+
+/// The verdict of [`Settings::noise_free_check`] on a cloud.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseFreeCheck {
+    /// Share of the points (those with a noise estimate) whose key reads below [`NOISE_FREE_KEY`].
+    pub share: f64,
+    /// At least [`PassSchedule::noise_free`]: the cloud is left undenoised.
+    pub noise_free: bool,
+}
+
+/// Key (σ̂ / r) below which a point reads noise-free for [`PassSchedule::noise_free`]: a third of where the
+/// calibrated schedule's passes start (0.015). At 0 % noise the training shapes read below it on 62–100 % of
+/// their points (13–92 % at a third of their points), at 0.05 % noise on at most 2.3 %, from 0.1 % up on none
+/// (`docs/MODELS.md`).
+pub const NOISE_FREE_KEY: f64 = 0.005;
+
+/// The calibrated schedule's [`PassSchedule::noise_free`] share: below the 12.6 % that `column` at a third of its
+/// points reads at 0 % noise, the least of any noise-free training cloud, and above the 2.3 % the most of any
+/// noisy one (0.05 %; `docs/MODELS.md`).
+pub const NOISE_FREE_SHARE: f64 = 0.1;
 
 /// How many denoising passes a point gets, and how far each moves it, from the noise estimated around it.
 ///
@@ -141,6 +188,12 @@ pub struct PassSchedule {
     pub density: Vec<(f64, f64)>,
     /// More of the local jet where the points are sparse; `None`: the knots' weights alone.
     pub sparse_jet: Option<SparseJet>,
+    /// Leave a cloud undenoised when at least this share of its points reads noise-free (a key below
+    /// [`NOISE_FREE_KEY`]; [`Settings::noise_free_check`]): on such a cloud what reads as noise is detail that
+    /// the sampling resolves too coarsely for a local estimate to tell from noise (ornaments, flutes, the
+    /// vegetation above an airborne scan's clean ground), which the denoiser would flatten. `None`: never (a
+    /// fixed pass count is the user's order).
+    pub noise_free: Option<f64>,
 }
 
 /// More of the local jet where the sampling is sparse. The denoiser loses detail on sparsely sampled surfaces,
@@ -268,6 +321,7 @@ impl PassSchedule {
             knots: vec![Knot::new(0.0, passes, step, 1.0)],
             density: Vec::new(),
             sparse_jet: None,
+            noise_free: None,
         }
     }
 
@@ -310,6 +364,7 @@ impl PassSchedule {
                 (0.1515, 0.0823),
             ],
             sparse_jet: Some(SPARSE_JET),
+            noise_free: Some(NOISE_FREE_SHARE),
         }
     }
 
@@ -589,7 +644,19 @@ pub struct TileInput<'a> {
 }
 
 /// Cleans a whole in-memory cloud (every point is core), e.g. for the quality benchmark.
+/// A cloud that reads noise-free ([`Settings::noise_free_check`]) is not denoised.
 pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -> Result<(Cleaned, TileStats)> {
+    let undenoised;
+    let settings = match networks.denoise.and_then(|_| settings.noise_free_check(xyz)) {
+        Some(c) if c.noise_free => {
+            undenoised = Settings {
+                iterations: 0,
+                ..settings.clone()
+            };
+            &undenoised
+        }
+        _ => settings,
+    };
     let original: Vec<u64> = (0..xyz.len() as u64).collect();
     let dist = vec![0.0; xyz.len()];
     clean_tile(

@@ -52,6 +52,7 @@ fn the_schedule_interpolates_between_knots_and_holds_past_the_ends() {
         ],
         density: Vec::new(),
         sparse_jet: None,
+        noise_free: None,
     };
     assert_eq!(s.at(0.0), (0.0, 1.0));
     assert_eq!(s.at(2.0), (1.0, 1.0));
@@ -93,6 +94,7 @@ fn the_density_correction_lowers_the_key_to_the_wide_estimate_and_never_raises_i
         knots: vec![Knot::new(0.0, 1.0, 1.0, 1.0)],
         density: vec![(0.0, 0.0), (0.1, 0.05), (0.2, 0.07)],
         sparse_jet: None,
+        noise_free: None,
     };
     let e = |narrow: f64, wide: f64| NoiseEstimate { narrow, wide };
     let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
@@ -110,6 +112,7 @@ fn the_density_correction_lowers_the_key_to_the_wide_estimate_and_never_raises_i
     let plain = PassSchedule {
         density: Vec::new(),
         sparse_jet: None,
+        noise_free: None,
         ..s
     };
     assert!(
@@ -136,6 +139,7 @@ fn the_sparse_jet_raises_the_jet_only_where_the_knots_blend_it_in() {
             weight: 0.6,
             points: 64.0,
         }),
+        noise_free: None,
     };
     let r = 10.0;
     // Without a density table the key is the 16-point estimate itself (ratio 1): the knots' weights.
@@ -192,6 +196,7 @@ fn the_sparse_jet_raises_the_jet_only_where_the_knots_blend_it_in() {
     );
     let plain = PassSchedule {
         sparse_jet: None,
+        noise_free: None,
         density: vec![(0.0, 0.0), (1.0, 0.045)],
         ..s.clone()
     };
@@ -243,6 +248,7 @@ fn the_local_jet_blends_into_the_networks_positions_by_its_weight() {
             knots: vec![Knot::new(0.0, passes, 1.0, 1.0).with_jet(jet, 32.0)],
             density: Vec::new(),
             sparse_jet: None,
+            noise_free: None,
         });
         clean_cloud(&noisy, &networks, &s).unwrap().0.xyz
     };
@@ -346,4 +352,70 @@ fn spot_scores_are_the_whole_clouds_scores_of_those_points() {
             assert!((p - whole_small.score[i]).abs() < 1e-5);
         }
     }
+}
+
+/// [`plane`] with ripples of amplitude `amp` and a wavelength of 2.5 spacings where x ≥ 60: detail at the
+/// sampling scale, which the local noise estimate cannot tell from noise.
+fn rippled(sigma: f64, amp: f64, seed: u64) -> Vec<[f64; 3]> {
+    let k = std::f64::consts::TAU / 2.5;
+    let mut cloud = plane(sigma, seed);
+    for p in cloud.iter_mut().filter(|p| p[0] >= 60.0) {
+        p[2] += amp * (k * p[0]).sin() * (k * p[1]).sin();
+    }
+    cloud
+}
+
+#[test]
+fn a_cloud_that_reads_noise_free_is_not_denoised_though_its_detail_reads_as_noise() {
+    let net = untrained_denoiser();
+    let nets = denoise_only(&net);
+    let settings = Settings::new(RADIUS);
+    let schedule = settings.schedule.clone().unwrap();
+    let moved = |a: &[[f64; 3]], b: &[[f64; 3]]| a.iter().zip(b).filter(|(p, q)| p != q).count();
+
+    let detailed = rippled(0.0, 0.5, 1);
+    let keys: Vec<f64> = noise_estimate(&detailed, RADIUS, 2)
+        .into_iter()
+        .map(|e| schedule.key(e, RADIUS))
+        .collect();
+    let noisy_reading = keys.iter().filter(|&&k| k > 0.015).count();
+    assert!(
+        noisy_reading > 4000,
+        "{noisy_reading} points: the ripples must read as noise to the schedule"
+    );
+    let check = settings.noise_free_check(&detailed).unwrap();
+    assert!(check.noise_free && check.share > 0.3 && check.share < 0.7, "{check:?}");
+    let (out, stats) = clean_cloud(&detailed, &nets, &settings).unwrap();
+    assert_eq!(
+        moved(&out.xyz, &detailed),
+        0,
+        "a noise-free cloud stays exactly in place"
+    );
+    assert_eq!((stats.denoise_patches, stats.core_passes), (0, 0.0));
+
+    // Without the check the ripples are denoised (flattened, with a trained network).
+    let mut unchecked = settings.clone();
+    unchecked.schedule.as_mut().unwrap().noise_free = None;
+    assert_eq!(unchecked.noise_free_check(&detailed), None);
+    let (out, _) = clean_cloud(&detailed, &nets, &unchecked).unwrap();
+    assert!(moved(&out.xyz, &detailed) > 4000);
+
+    // Noise over the whole cloud: no point reads noise-free, and the check changes nothing.
+    let noisy = rippled(0.3, 0.5, 2);
+    let check = settings.noise_free_check(&noisy).unwrap();
+    assert_eq!((check.share, check.noise_free), (0.0, false));
+    let (a, _) = clean_cloud(&noisy, &nets, &settings).unwrap();
+    let (b, _) = clean_cloud(&noisy, &nets, &unchecked).unwrap();
+    assert!(moved(&a.xyz, &noisy) > 10_000);
+    assert_eq!(a.xyz, b.xyz);
+
+    // A share above what the cloud reads denoises it; a fixed pass count never checks.
+    let mut strict = settings.clone();
+    strict.schedule.as_mut().unwrap().noise_free = Some(0.9);
+    assert!(!strict.noise_free_check(&detailed).unwrap().noise_free);
+    let mut fixed = settings.clone();
+    fixed.set_passes("1.5", 1.0).unwrap();
+    assert_eq!(fixed.noise_free_check(&detailed), None);
+    fixed.set_passes("2", 1.0).unwrap();
+    assert_eq!(fixed.noise_free_check(&detailed), None);
 }

@@ -110,6 +110,7 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
         ],
         density: Vec::new(),
         sparse_jet: None,
+        noise_free: None,
     };
     let options = |threads, tile_size, memory_limit| {
         let mut o = options(threads, tile_size, memory_limit);

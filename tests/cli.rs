@@ -673,8 +673,9 @@ fn clean_runs_on_the_sample_with_the_default_model_and_reports() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let err = stderr(&o);
+    // The sample is a clean tile: it reads noise-free and is not denoised, which the summary says.
     assert!(
-        err.contains("points/s") && err.contains("1000 points") && err.contains("passes per point"),
+        err.contains("points/s") && err.contains("1000 points") && err.contains("0 moved (not denoised: "),
         "summary: {err}"
     );
     assert!(
@@ -688,10 +689,10 @@ fn clean_runs_on_the_sample_with_the_default_model_and_reports() {
     assert!(r["radius"].as_f64().unwrap() > 0.0);
     let outlier_radius = r["outlier_radius"].as_f64().unwrap();
     assert!(outlier_radius > 0.0 && outlier_radius <= r["radius"].as_f64().unwrap());
-    let passes = r["mean_passes"].as_f64().unwrap();
-    assert!(
-        (0.0..=r["iterations"].as_f64().unwrap()).contains(&passes),
-        "{passes} passes per point"
+    assert!(r["noise_free_share"].as_f64().unwrap() >= 0.1);
+    assert_eq!(
+        (r["iterations"].as_u64(), r["mean_passes"].as_f64()),
+        (Some(0), Some(0.0))
     );
     let o = run(&["info", out.to_str().unwrap()]);
     assert!(o.status.success());

@@ -169,7 +169,7 @@ pub struct Report {
     /// Denoising passes: the most a point can get (the halo allows for them).
     pub iterations: usize,
     /// Share of the scan's sample that reads noise-free (`Settings::noise_free_check`); `None` where the check
-    /// did not run. At least `Settings::noise_free`: the cloud was not denoised (`iterations` 0).
+    /// did not run. At least `PassSchedule::noise_free`: the cloud was not denoised (`iterations` 0).
     pub noise_free_share: Option<f64>,
     /// Denoising passes per written point, on average (the pass schedule gives each point its own count).
     pub mean_passes: f64,
@@ -460,7 +460,8 @@ pub fn clean_file(
         }
         let mut settings = options.settings.clone();
         settings.radius = choice.radius;
-        // A cloud that reads noise-free is not denoised (`Settings::noise_free`), judged on the sample.
+        // A cloud that reads noise-free is not denoised (`PassSchedule::noise_free`), judged on the sample: its
+        // memory is the sample's noise estimate (up to 400k points, whatever the file's size).
         if networks.denoise.is_some() {
             let t = Instant::now();
             // Every thread (the verdict does not depend on them); the tiles' share is set below.

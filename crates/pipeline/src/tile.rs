@@ -107,9 +107,9 @@ impl Settings {
     }
 
     /// Does the cloud that `sample` is drawn from read noise-free ([`PassSchedule::noise_free`])? `None` where
-    /// the check does not run (no schedule, no passes, or a schedule without the check); otherwise the share of the sample's points
-    /// whose key reads below [`NOISE_FREE_KEY`] and whether that is enough to leave the cloud undenoised. The same
-    /// sample gives the same verdict whatever the threads.
+    /// the check does not run (no schedule, no passes, or a schedule without the check); otherwise the share of
+    /// the sample's points whose key reads below [`NOISE_FREE_KEY`] and whether that is enough to leave the cloud
+    /// undenoised. The same sample gives the same verdict whatever the threads.
     pub fn noise_free_check(&self, sample: &[[f64; 3]]) -> Option<NoiseFreeCheck> {
         let schedule = self.schedule.as_ref()?;
         let least = schedule.noise_free?;
@@ -643,8 +643,8 @@ pub struct TileInput<'a> {
     pub core: usize,
 }
 
-/// Cleans a whole in-memory cloud (every point is core), e.g. for the quality benchmark.
-/// A cloud that reads noise-free ([`Settings::noise_free_check`]) is not denoised.
+/// Cleans a whole in-memory cloud (every point is core), e.g. for the quality benchmark. A cloud that reads
+/// noise-free ([`Settings::noise_free_check`] on the whole cloud) is not denoised.
 pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -> Result<(Cleaned, TileStats)> {
     let undenoised;
     let settings = match networks.denoise.and_then(|_| settings.noise_free_check(xyz)) {

@@ -23,21 +23,24 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// The JSON report of `clean INPUT --no-denoise EXTRA…` (outliers only), written into `dir`.
-fn outlier_report(input: &Path, dir: &Path, extra: &[&str]) -> serde_json::Value {
-    let (out, report) = (dir.join("cleaned.las"), dir.join("report.json"));
-    let mut args = vec![
-        "clean",
-        input.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-        "--no-denoise",
-    ];
+/// `clean INPUT -o OUTPUT FLAGS…` with its JSON report written into `dir`, which must succeed: its stderr and
+/// the report.
+fn clean_with_report(input: &Path, output: &Path, dir: &Path, flags: &[&str]) -> (String, serde_json::Value) {
+    let report = dir.join("report.json");
+    let mut args = vec!["clean", input.to_str().unwrap(), "-o", output.to_str().unwrap()];
     args.extend(["--report", report.to_str().unwrap()]);
-    args.extend_from_slice(extra);
+    args.extend_from_slice(flags);
     let o = run(&args);
     assert!(o.status.success(), "{}", stderr(&o));
-    serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap()
+    let report = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    (stderr(&o), report)
+}
+
+/// The JSON report of `clean INPUT --no-denoise EXTRA…` (outliers only), written into `dir`.
+fn outlier_report(input: &Path, dir: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut flags = vec!["--no-denoise"];
+    flags.extend_from_slice(extra);
+    clean_with_report(input, &dir.join("cleaned.las"), dir, &flags).1
 }
 
 /// A failed run: non-zero exit, exactly one line on stderr naming `needle`.
@@ -953,22 +956,12 @@ fn a_cloud_that_reads_noise_free_is_not_denoised_unless_asked() {
         text += &format!("{x} {y} {z}\n");
     }
     std::fs::write(&input, &text).unwrap();
+    let output = tmp.path().join("out.xyz");
     let clean = |extra: &[&str]| -> (String, String, serde_json::Value) {
-        let out = tmp.path().join("out.xyz");
-        let report = tmp.path().join("report.json");
-        let mut args = vec![
-            "clean",
-            input.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-            "--no-outliers",
-        ];
-        args.extend(["--radius", "14", "--report", report.to_str().unwrap()]);
-        args.extend(extra);
-        let o = run(&args);
-        assert!(o.status.success(), "{}", stderr(&o));
-        let r = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-        (stderr(&o), std::fs::read_to_string(&out).unwrap(), r)
+        let mut flags = vec!["--no-outliers", "--radius", "14"];
+        flags.extend_from_slice(extra);
+        let (err, report) = clean_with_report(&input, &output, tmp.path(), &flags);
+        (err, std::fs::read_to_string(&output).unwrap(), report)
     };
     let (err, out, report) = clean(&[]);
     assert!(

@@ -973,6 +973,13 @@ fn a_cloud_that_reads_noise_free_is_not_denoised_unless_asked() {
     assert_eq!(report["iterations"], 0);
     let values = |s: &str| -> Vec<f64> { s.split_whitespace().filter_map(|t| t.parse().ok()).collect() };
     assert_eq!(values(&out), values(&text), "every point where it was");
+    // One verdict for the whole cloud, whatever the tiles and threads.
+    let (err, tiled, report) = clean(&["--tile-size", "20", "--threads", "1"]);
+    assert!(
+        report["tiles"].as_u64().unwrap() > 1 && err.contains("not denoised"),
+        "{err}"
+    );
+    assert_eq!((tiled, report["noise_free_share"].as_f64()), (out, Some(share)));
     // Off, or a share above what the cloud reads: the ripples are denoised.
     for extra in [&["--noise-free", "off"][..], &["--noise-free", "0.9"]] {
         let (err, out, report) = clean(extra);

@@ -3,7 +3,9 @@
 //! For each shape (normalised to a unit diagonal) and noise level: the median noise estimate σ̂ / r the schedule
 //! reads, and the Chamfer measure after denoising with the same count of passes for every point, for each count
 //! asked (at each denoiser patch radius asked), and with the schedule itself (`auto`, or a candidate given as
-//! `--knots`). The best (passes, step, scale) per level against the median σ̂ / r is what
+//! `--knots`; both keep the calibrated noise-free check, so a shape that reads noise-free at 0 % is not denoised
+//! there, while the fixed counts denoise every cloud). The best (passes, step, scale) per level against the median
+//! σ̂ / r is what
 //! [`pointclean_pipeline::PassSchedule::calibrated`] interpolates. The paper's test shapes are refused: the
 //! schedule is chosen on training and validation shapes only.
 

@@ -102,8 +102,8 @@ pub struct CleanArgs {
     /// around them (and than the spacing), or `off` [default: 24]
     #[arg(long)]
     pub off_surface: Option<String>,
-    /// Denoiser: leave the cloud undenoised when at least this share of its points reads noise-free (within
-    /// 0.005 r of their local surface), or `off` to denoise whatever it reads. What reads as noise on such a cloud
+    /// Denoiser: leave the cloud undenoised when at least this share of its points reads noise-free (a noise
+    /// estimate below 0.005 r), or `off` to denoise whatever it reads. What reads as noise on such a cloud
     /// is detail (vegetation over clean ground, ornaments). Only with `--iterations auto` [default: 0.1]
     #[arg(long)]
     pub noise_free: Option<String>,

@@ -153,7 +153,7 @@ pub struct NoiseFreeCheck {
 
 /// Key (σ̂ / r) below which a point reads noise-free for [`PassSchedule::noise_free`]: a third of where the
 /// calibrated schedule's passes start (0.015). At 0 % noise the training shapes read below it on 62–100 % of
-/// their points (13–92 % at a third of their points), at 0.05 % noise on at most 2.3 %, from 0.1 % up on none
+/// their points (13–92 % at a third of their points), at 0.05 % noise on at most 2.3 %, at 0.1–0.25 % on none
 /// (`docs/MODELS.md`).
 pub const NOISE_FREE_KEY: f64 = 0.005;
 

@@ -462,20 +462,14 @@ pub fn clean_file(
         settings.radius = choice.radius;
         // A cloud that reads noise-free is not denoised (`PassSchedule::noise_free`), judged on the sample: its
         // memory is the sample's noise estimate (up to 400k points, whatever the file's size).
-        if networks.denoise.is_some() {
-            let t = Instant::now();
-            // Every thread (the verdict does not depend on them); the tiles' share is set below.
-            settings.threads = options.threads.max(1);
-            let check = settings.noise_free_check(&sample);
-            report.seconds.noise_check = t.elapsed().as_secs_f64();
-            if let Some(check) = check {
-                report.noise_free_share = Some(check.share);
-                if check.noise_free {
-                    settings.iterations = 0;
-                    report.iterations = 0;
-                }
-            }
+        let t = Instant::now();
+        // Every thread (the verdict does not depend on them); the tiles' share is set below.
+        settings.threads = options.threads.max(1);
+        if let Some(check) = settings.skip_denoising_if_noise_free(networks, &sample) {
+            report.noise_free_share = Some(check.share);
+            report.iterations = settings.iterations;
         }
+        report.seconds.noise_check = t.elapsed().as_secs_f64();
         drop(sample);
         report.radius = choice.radius;
         report.radius_reason = choice.reason.clone();

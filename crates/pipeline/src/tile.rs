@@ -116,7 +116,8 @@ impl Settings {
         if self.iterations == 0 {
             return None;
         }
-        let keys: Vec<f64> = noise_estimate(sample, self.radius, self.threads)
+        // The run's own neighbourhoods, and the wide fits only where the key reads them, as in the tiles.
+        let keys: Vec<f64> = whole_cloud_noise(sample, self, !schedule.density.is_empty())
             .into_iter()
             .map(|e| schedule.key(e, self.radius))
             .filter(|k| !k.is_nan())
@@ -131,6 +132,17 @@ impl Settings {
             share,
             noise_free: share >= least,
         })
+    }
+
+    /// Where `networks` denoise, runs [`noise_free_check`](Self::noise_free_check) on `sample` and gives the
+    /// cloud no passes when it reads noise-free; the verdict, where the check ran.
+    pub fn skip_denoising_if_noise_free(&mut self, networks: &Networks, sample: &[[f64; 3]]) -> Option<NoiseFreeCheck> {
+        networks.denoise?;
+        let check = self.noise_free_check(sample)?;
+        if check.noise_free {
+            self.iterations = 0;
+        }
+        Some(check)
     }
 
     /// The settings the outlier pass of `net` cuts its patches with.
@@ -317,8 +329,13 @@ const JET_MAX_POINTS: usize = 128;
 impl PassSchedule {
     /// The same passes and step for every point.
     pub fn constant(passes: f64, step: f64) -> PassSchedule {
+        PassSchedule::from_knots(vec![Knot::new(0.0, passes, step, 1.0)])
+    }
+
+    /// The knots alone: no density correction, no sparse jet, no noise-free check.
+    pub fn from_knots(knots: Vec<Knot>) -> PassSchedule {
         PassSchedule {
-            knots: vec![Knot::new(0.0, passes, step, 1.0)],
+            knots,
             density: Vec::new(),
             sparse_jet: None,
             noise_free: None,
@@ -646,17 +663,8 @@ pub struct TileInput<'a> {
 /// Cleans a whole in-memory cloud (every point is core), e.g. for the quality benchmark. A cloud that reads
 /// noise-free ([`Settings::noise_free_check`] on the whole cloud) is not denoised.
 pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -> Result<(Cleaned, TileStats)> {
-    let undenoised;
-    let settings = match networks.denoise.and_then(|_| settings.noise_free_check(xyz)) {
-        Some(c) if c.noise_free => {
-            undenoised = Settings {
-                iterations: 0,
-                ..settings.clone()
-            };
-            &undenoised
-        }
-        _ => settings,
-    };
+    let mut settings = settings.clone();
+    settings.skip_denoising_if_noise_free(networks, xyz);
     let original: Vec<u64> = (0..xyz.len() as u64).collect();
     let dist = vec![0.0; xyz.len()];
     clean_tile(
@@ -667,7 +675,7 @@ pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -
             core: xyz.len(),
         },
         networks,
-        settings,
+        &settings,
         &Cancel::default(),
     )
 }
@@ -989,11 +997,17 @@ fn inflation_neighbours(cloud: &Cloud, dist: &[f64], margin: f64, s: &Settings) 
 /// has too few neighbours within `radius`), as the [`PassSchedule`] reads them ([`PassSchedule::key`]); their
 /// medians over a cloud are what the schedule's calibration (`pointclean bench passes`) records.
 pub fn noise_estimate(xyz: &[[f64; 3]], radius: f64, threads: usize) -> Vec<NoiseEstimate> {
-    let (cloud, dist) = whole_cloud(xyz);
     let mut s = Settings::new(radius);
     s.threads = threads;
-    let lists = inflation_neighbours(&cloud, &dist, 0.0, &s);
-    noise_estimates(&cloud, &lists, &dist, 0.0, 0.0, true, &s)
+    whole_cloud_noise(xyz, &s, true)
+}
+
+/// The noise estimates of every point of a whole cloud under `s` (its radius, inflation neighbours and threads),
+/// the wide one only where `with_wide`.
+fn whole_cloud_noise(xyz: &[[f64; 3]], s: &Settings, with_wide: bool) -> Vec<NoiseEstimate> {
+    let (cloud, dist) = whole_cloud(xyz);
+    let lists = inflation_neighbours(&cloud, &dist, 0.0, s);
+    noise_estimates(&cloud, &lists, &dist, 0.0, 0.0, with_wide, s)
 }
 
 /// Noise estimates (file units; `NaN` where a point has too few neighbours) of the points within `margin` of

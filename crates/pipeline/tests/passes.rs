@@ -44,16 +44,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 #[test]
 fn the_schedule_interpolates_between_knots_and_holds_past_the_ends() {
     let knot = Knot::new;
-    let s = PassSchedule {
-        knots: vec![
-            knot(1.0, 0.0, 1.0, 0.4),
-            knot(3.0, 2.0, 1.0, 0.4),
-            knot(5.0, 4.0, 2.0, 1.0),
-        ],
-        density: Vec::new(),
-        sparse_jet: None,
-        noise_free: None,
-    };
+    let s = PassSchedule::from_knots(vec![
+        knot(1.0, 0.0, 1.0, 0.4),
+        knot(3.0, 2.0, 1.0, 0.4),
+        knot(5.0, 4.0, 2.0, 1.0),
+    ]);
     assert_eq!(s.at(0.0), (0.0, 1.0));
     assert_eq!(s.at(2.0), (1.0, 1.0));
     assert_eq!(s.at(4.0), (3.0, 1.5));
@@ -91,10 +86,8 @@ fn the_noise_estimate_follows_the_noise_of_a_plane() {
 #[test]
 fn the_density_correction_lowers_the_key_to_the_wide_estimate_and_never_raises_it() {
     let s = PassSchedule {
-        knots: vec![Knot::new(0.0, 1.0, 1.0, 1.0)],
         density: vec![(0.0, 0.0), (0.1, 0.05), (0.2, 0.07)],
-        sparse_jet: None,
-        noise_free: None,
+        ..PassSchedule::from_knots(vec![Knot::new(0.0, 1.0, 1.0, 1.0)])
     };
     let e = |narrow: f64, wide: f64| NoiseEstimate { narrow, wide };
     let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
@@ -111,8 +104,6 @@ fn the_density_correction_lowers_the_key_to_the_wide_estimate_and_never_raises_i
     assert!(s.key(e(f64::NAN, 1.0), 10.0).is_nan(), "no estimate: no key");
     let plain = PassSchedule {
         density: Vec::new(),
-        sparse_jet: None,
-        noise_free: None,
         ..s
     };
     assert!(
@@ -126,20 +117,18 @@ fn the_sparse_jet_raises_the_jet_only_where_the_knots_blend_it_in() {
     let knot = Knot::new;
     // The jet from key 0.02 (weight 0 there) to 0.03 (0.5), none again from 0.07.
     let s = PassSchedule {
-        knots: vec![
-            knot(0.02, 1.0, 1.0, 0.4),
-            knot(0.03, 3.0, 1.0, 0.4).with_jet(0.5, 32.0),
-            knot(0.06, 4.0, 2.0, 0.6).with_jet(0.2, 100.0),
-            knot(0.07, 4.0, 2.0, 1.0).with_jet(0.0, 100.0),
-        ],
-        density: Vec::new(),
         sparse_jet: Some(SparseJet {
             ratio: (1.0, 1.2),
             keys: [0.02, 0.03, 0.06, 0.07],
             weight: 0.6,
             points: 64.0,
         }),
-        noise_free: None,
+        ..PassSchedule::from_knots(vec![
+            knot(0.02, 1.0, 1.0, 0.4),
+            knot(0.03, 3.0, 1.0, 0.4).with_jet(0.5, 32.0),
+            knot(0.06, 4.0, 2.0, 0.6).with_jet(0.2, 100.0),
+            knot(0.07, 4.0, 2.0, 1.0).with_jet(0.0, 100.0),
+        ])
     };
     let r = 10.0;
     // Without a density table the key is the 16-point estimate itself (ratio 1): the knots' weights.
@@ -179,37 +168,22 @@ fn the_sparse_jet_raises_the_jet_only_where_the_knots_blend_it_in() {
         assert!((w - weight).abs() < 1e-12 && p == points, "key {key}: {:?}", (w, p));
     }
     // A weight is never lowered, and a schedule without it is the knots' alone.
+    let at_045 = NoiseEstimate {
+        narrow: 1.2 * 0.045 * r,
+        wide: r,
+    };
     let heavy = PassSchedule {
         knots: vec![knot(0.0, 3.0, 1.0, 0.4).with_jet(0.8, 32.0)],
         density: vec![(0.0, 0.0), (1.0, 0.045)],
         ..s.clone()
     };
-    assert_eq!(
-        heavy.jet_for(
-            NoiseEstimate {
-                narrow: 1.2 * 0.045 * r,
-                wide: r
-            },
-            r
-        ),
-        (0.8, 32)
-    );
+    assert_eq!(heavy.jet_for(at_045, r), (0.8, 32));
     let plain = PassSchedule {
         sparse_jet: None,
-        noise_free: None,
         density: vec![(0.0, 0.0), (1.0, 0.045)],
         ..s.clone()
     };
-    assert_eq!(
-        plain.jet_for(
-            NoiseEstimate {
-                narrow: 1.2 * 0.045 * r,
-                wide: r
-            },
-            r
-        ),
-        s.jet_at(0.045)
-    );
+    assert_eq!(plain.jet_for(at_045, r), s.jet_at(0.045));
     assert!(PassSchedule::calibrated().sparse_jet.is_some());
     let mut settings = Settings::new(1.0);
     settings.drop_jet();
@@ -244,12 +218,9 @@ fn the_local_jet_blends_into_the_networks_positions_by_its_weight() {
     let noisy = plane(0.05 * RADIUS, 6);
     let run = |passes: f64, jet: f64| {
         let mut s = Settings::new(RADIUS);
-        s.set_schedule(PassSchedule {
-            knots: vec![Knot::new(0.0, passes, 1.0, 1.0).with_jet(jet, 32.0)],
-            density: Vec::new(),
-            sparse_jet: None,
-            noise_free: None,
-        });
+        s.set_schedule(PassSchedule::from_knots(vec![
+            Knot::new(0.0, passes, 1.0, 1.0).with_jet(jet, 32.0)
+        ]));
         clean_cloud(&noisy, &networks, &s).unwrap().0.xyz
     };
     let rms = |xyz: &[[f64; 3]]| (xyz.iter().map(|p| p[2] * p[2]).sum::<f64>() / xyz.len() as f64).sqrt();

@@ -103,15 +103,10 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
     let mid = m.len() / 2;
     let median = *m.select_nth_unstable_by(mid, f64::total_cmp).1 / 1.5;
     let knot = Knot::new;
-    let schedule = PassSchedule {
-        knots: vec![
-            knot(0.5 * median, 0.0, 1.0, 0.5),
-            knot(1.5 * median, 3.0, 1.5, 1.0).with_jet(0.5, 64.0),
-        ],
-        density: Vec::new(),
-        sparse_jet: None,
-        noise_free: None,
-    };
+    let schedule = PassSchedule::from_knots(vec![
+        knot(0.5 * median, 0.0, 1.0, 0.5),
+        knot(1.5 * median, 3.0, 1.5, 1.0).with_jet(0.5, 64.0),
+    ]);
     let options = |threads, tile_size, memory_limit| {
         let mut o = options(threads, tile_size, memory_limit);
         o.settings.threshold = threshold;

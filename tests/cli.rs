@@ -1002,3 +1002,106 @@ fn a_cloud_that_reads_noise_free_is_not_denoised_unless_asked() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn a_cloud_crowded_with_outliers_gets_the_spacing_test_and_a_clean_one_does_not() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sphere = tmp.path().join("sphere.xyz");
+    write_sphere(&sphere, 20_000);
+    // A copy with `share` of its points replaced by uniform outliers, and its labels.
+    let corrupt = |share: &str| {
+        let (cloud, labels) = (
+            tmp.path().join(format!("{share}.ply")),
+            tmp.path().join(format!("{share}.txt")),
+        );
+        let o = run(&[
+            "corrupt",
+            sphere.to_str().unwrap(),
+            "-o",
+            cloud.to_str().unwrap(),
+            "--noise",
+            "0.005",
+            "--outliers",
+            share,
+            "--outlier-kind",
+            "uniform",
+            "--labels",
+            labels.to_str().unwrap(),
+            "--seed",
+            "2",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        (cloud, labels)
+    };
+    // `clean --no-denoise --outliers classify FLAGS…` into `name`: its summary, report and recall / F1.
+    let clean = |input: &Path, labels: &Path, name: &str, flags: &[&str]| {
+        let out = tmp.path().join(name);
+        let mut all = vec!["--no-denoise", "--outliers", "classify"];
+        all.extend_from_slice(flags);
+        let (err, report) = clean_with_report(input, &out, tmp.path(), &all);
+        let o = eval(&sphere, &out, Some((labels, &out)), true);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let scores = (
+            v["outliers"]["recall"].as_f64().unwrap(),
+            v["outliers"]["f1"].as_f64().unwrap(),
+        );
+        (err, report, scores, std::fs::read(&out).unwrap())
+    };
+
+    let (crowded, labels) = corrupt("0.3");
+    let (err, report, (recall, f1), bytes) = clean(&crowded, &labels, "crowded.ply", &[]);
+    let share = report["contaminated_share"].as_f64().unwrap();
+    assert!(share > 0.1, "the network flags {share} of the crowded sphere");
+    assert!(report["typical_spacing"].as_f64().unwrap() > 0.0, "{report}");
+    let added = report["outliers_by"]["spacing"].as_u64().unwrap();
+    assert!(added > 0, "{report}");
+    assert!(err.contains(&format!("spacing {added} (the network flags")), "{err}");
+    let (_, off, (recall_off, f1_off), _) = clean(&crowded, &labels, "off.ply", &["--spacing", "off"]);
+    assert!(
+        off["typical_spacing"].is_null() && off["outliers_by"]["spacing"] == 0,
+        "{off}"
+    );
+    assert!(
+        recall > recall_off && f1 > f1_off,
+        "recall {recall_off} → {recall}, F1 {f1_off} → {f1}"
+    );
+    // One verdict for the whole cloud, whatever the tiles and threads.
+    let (_, tiled, _, tiled_bytes) = clean(
+        &crowded,
+        &labels,
+        "tiled.ply",
+        &["--tile-size", "0.4", "--threads", "1"],
+    );
+    assert!(tiled["tiles"].as_u64().unwrap() > 1, "{tiled}");
+    assert_eq!(tiled["contaminated_share"], report["contaminated_share"]);
+    assert_eq!(tiled_bytes, bytes, "the same flags in one tile and in many");
+
+    // 1 % outliers: the check stops at its probes, the test does not run, and the flags are those without it.
+    let (light, labels) = corrupt("0.01");
+    let (err, report, _, bytes) = clean(&light, &labels, "light.ply", &[]);
+    assert!(report["contaminated_share"].as_f64().unwrap() < 0.05, "{report}");
+    assert!(report["typical_spacing"].is_null() && !err.contains("spacing"), "{err}");
+    let (_, _, _, off_bytes) = clean(&light, &labels, "light-off.ply", &["--spacing", "off"]);
+    assert_eq!(bytes, off_bytes);
+    let (_, forced, _, _) = clean(&light, &labels, "forced.ply", &["--contaminated", "0"]);
+    assert!(
+        forced["typical_spacing"].as_f64().unwrap() > 0.0,
+        "--contaminated 0 runs the test: {forced}"
+    );
+
+    let out = tmp.path().join("refused.ply");
+    for (flags, needle) in [
+        (&["--spacing", "1"][..], "--spacing 1"),
+        (&["--contaminated", "1.5"][..], "--contaminated 1.5"),
+        (
+            &["--spacing", "off", "--contaminated", "0.2"][..],
+            "spacing test is off",
+        ),
+    ] {
+        let mut args = vec!["clean", light.to_str().unwrap(), "-o", out.to_str().unwrap()];
+        args.extend_from_slice(flags);
+        assert_one_line_error(&run(&args), needle);
+        assert!(!out.exists());
+    }
+}

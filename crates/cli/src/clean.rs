@@ -6,7 +6,7 @@ use std::sync::Mutex;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use pointclean_model::Stage;
-use pointclean_pipeline::{models, CleanOptions, Event, Network, Networks, OutlierMode, Settings};
+use pointclean_pipeline::{models, CleanOptions, Event, Network, Networks, OutlierMode, Settings, SpacingTest};
 use pointclean_spatial::RadiusPolicy;
 
 use crate::progress::Progress;
@@ -102,6 +102,15 @@ pub struct CleanArgs {
     /// around them (and than the spacing), or `off` [default: 24]
     #[arg(long)]
     pub off_surface: Option<String>,
+    /// Outlier stage, in a cloud the network finds crowded with outliers (see --contaminated): also flag points
+    /// whose 8th nearest kept point is more than this many times the cloud's typical such distance away, or
+    /// `off` [default: 1.5]
+    #[arg(long)]
+    pub spacing: Option<String>,
+    /// Outlier stage: the share of the points the network must flag for the cloud to count as crowded with
+    /// outliers and get the --spacing test; 0 runs it on any cloud [default: 0.1]
+    #[arg(long)]
+    pub contaminated: Option<String>,
     /// Denoiser: leave the cloud undenoised when at least this share of its points reads noise-free (a noise
     /// estimate below 0.005 r), or `off` to denoise whatever it reads. What reads as noise on such a cloud
     /// is detail (vegetation over clean ground, ornaments). Only with `--iterations auto` [default: 0.1]
@@ -216,7 +225,15 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         .as_deref()
         .map(|v| parse_fraction("--outlier-radius", v))
         .transpose()?;
-    set_outlier_tests(&mut settings, args.isolation.as_deref(), args.off_surface.as_deref())?;
+    set_outlier_tests(
+        &mut settings,
+        &OutlierTests {
+            isolation: args.isolation.as_deref(),
+            off_surface: args.off_surface.as_deref(),
+            spacing: args.spacing.as_deref(),
+            contaminated: args.contaminated.as_deref(),
+        },
+    )?;
     set_noise_free(&mut settings, args.noise_free.as_deref())?;
     if let Some(v) = &args.denoise_radius {
         settings.set_denoise_scale(parse_fraction("--denoise-radius", v)?);
@@ -287,8 +304,18 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     let by = &report.outliers_by;
     let mode = if report.outliers > 0 {
         format!(
-            "network {}, isolation {}, off-surface {}; {mode}",
-            by.network, by.isolation, by.off_surface
+            "network {}, isolation {}, off-surface {}{}; {mode}",
+            by.network,
+            by.isolation,
+            by.off_surface,
+            match report.typical_spacing {
+                Some(_) => format!(
+                    ", spacing {} (the network flags {:.0} % of the sample)",
+                    by.spacing,
+                    100.0 * report.contaminated_share.unwrap_or(0.0)
+                ),
+                None => String::new(),
+            }
         )
     } else {
         mode
@@ -321,13 +348,49 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     Ok(())
 }
 
-/// `--isolation` and `--off-surface`, where given, into `settings` (as `clean` and `bench quality` take them).
-pub fn set_outlier_tests(settings: &mut Settings, isolation: Option<&str>, off_surface: Option<&str>) -> Result<()> {
-    if let Some(v) = isolation {
+/// The outlier stage's geometric tests as given on a command line (`clean`, `bench quality`); `None`: the default.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct OutlierTests<'a> {
+    /// `--isolation`.
+    pub isolation: Option<&'a str>,
+    /// `--off-surface`.
+    pub off_surface: Option<&'a str>,
+    /// `--spacing`.
+    pub spacing: Option<&'a str>,
+    /// `--contaminated`.
+    pub contaminated: Option<&'a str>,
+}
+
+impl OutlierTests<'_> {
+    /// Were they all left at their defaults?
+    pub fn is_default(&self) -> bool {
+        self.isolation.is_none() && self.off_surface.is_none() && self.spacing.is_none() && self.contaminated.is_none()
+    }
+}
+
+/// The tests given into `settings`.
+pub fn set_outlier_tests(settings: &mut Settings, tests: &OutlierTests) -> Result<()> {
+    if let Some(v) = tests.isolation {
         settings.isolation = parse_test_factor("--isolation", v)?;
     }
-    if let Some(v) = off_surface {
+    if let Some(v) = tests.off_surface {
         settings.off_surface = parse_test_factor("--off-surface", v)?;
+    }
+    if let Some(v) = tests.spacing {
+        settings.spacing = parse_test_factor("--spacing", v)?.map(|factor| SpacingTest {
+            factor,
+            ..settings.spacing.unwrap_or_default()
+        });
+    }
+    if let Some(v) = tests.contaminated {
+        let share = match v.parse::<f64>() {
+            Ok(f) if (0.0..=1.0).contains(&f) => f,
+            _ => anyhow::bail!("--contaminated {v}: expected a share of the points in [0, 1]"),
+        };
+        match &mut settings.spacing {
+            Some(t) => t.share = share,
+            None => anyhow::bail!("--contaminated {v}: the spacing test is off (--spacing off)"),
+        }
     }
     Ok(())
 }

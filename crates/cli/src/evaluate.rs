@@ -361,6 +361,13 @@ pub struct BenchOptions {
     /// Our outlier stage's off-surface factor, or `off` (as `clean --off-surface`) [default: 24]
     #[arg(long)]
     pub off_surface: Option<String>,
+    /// Our outlier stage's spacing factor, or `off` (as `clean --spacing`) [default: 1.5]
+    #[arg(long)]
+    pub spacing: Option<String>,
+    /// The share of flagged points from which our outlier stage runs the spacing test (as `clean
+    /// --contaminated`) [default: 0.1]
+    #[arg(long)]
+    pub contaminated: Option<String>,
     /// Our denoiser's noise-free share, or `off` (as `clean --noise-free`) [default: 0.1]
     #[arg(long)]
     pub noise_free: Option<String>,
@@ -457,7 +464,13 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         crate::clean::set_iterations(&mut settings, &o.iterations, 1.0)?;
         settings.coverage = o.coverage;
         settings.threads = o.threads;
-        crate::clean::set_outlier_tests(&mut settings, o.isolation.as_deref(), o.off_surface.as_deref())?;
+        let tests = crate::clean::OutlierTests {
+            isolation: o.isolation.as_deref(),
+            off_surface: o.off_surface.as_deref(),
+            spacing: o.spacing.as_deref(),
+            contaminated: o.contaminated.as_deref(),
+        };
+        crate::clean::set_outlier_tests(&mut settings, &tests)?;
         crate::clean::set_noise_free(&mut settings, o.noise_free.as_deref())?;
         if o.no_jet {
             settings.drop_jet();
@@ -465,8 +478,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         let default = o.model == "default"
             && o.iterations == "auto"
             && o.coverage == 4.0
-            && o.isolation.is_none()
-            && o.off_surface.is_none()
+            && tests.is_default()
             && o.noise_free.is_none()
             && !o.no_jet;
         Some(Ours {
@@ -474,12 +486,15 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
                 "pointcleannet".into()
             } else {
                 format!(
-                    "pointcleannet ({}, {} it, coverage {}, isolation {}, off-surface {}{}{})",
+                    "pointcleannet ({}, {} it, coverage {}, isolation {}, off-surface {}, spacing {}{}{})",
                     o.model,
                     o.iterations,
                     o.coverage,
                     settings.isolation.map_or("off".into(), |f| f.to_string()),
                     settings.off_surface.map_or("off".into(), |f| f.to_string()),
+                    settings
+                        .spacing
+                        .map_or("off".into(), |t| format!("{} from {}", t.factor, t.share)),
                     o.noise_free
                         .as_ref()
                         .map_or(String::new(), |v| format!(", noise-free {v}")),

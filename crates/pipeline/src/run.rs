@@ -171,6 +171,12 @@ pub struct Report {
     /// Share of the scan's sample that reads noise-free (`Settings::noise_free_check`); `None` where the check
     /// did not run. At least `PassSchedule::noise_free`: the cloud was not denoised (`iterations` 0).
     pub noise_free_share: Option<f64>,
+    /// Share of the scan's sample that the outlier network flags (`Settings::contamination_check`); `None` where
+    /// the check did not run.
+    pub contaminated_share: Option<f64>,
+    /// The cloud's typical spacing, where that share made it contaminated and the spacing test ran
+    /// (`Settings::typical_spacing`), in file units.
+    pub typical_spacing: Option<f64>,
     /// Denoising passes per written point, on average (the pass schedule gives each point its own count).
     pub mean_passes: f64,
     /// Points loaded into tiles (core + halo) over core points.
@@ -196,6 +202,8 @@ pub struct OutlierCounts {
     pub isolation: u64,
     /// Added by the off-surface test (not also isolated).
     pub off_surface: u64,
+    /// Added by the spacing test (neither isolated nor off the surface).
+    pub spacing: u64,
 }
 
 /// Wall-clock seconds per stage, and summed worker seconds per step of the clean stage.
@@ -205,6 +213,8 @@ pub struct StageSeconds {
     pub scan: f64,
     /// The noise-free check on the sample (`Settings::noise_free_check`; 0 where it did not run).
     pub noise_check: f64,
+    /// The contamination check on the sample (`Settings::contamination_check`; 0 where it did not run).
+    pub contamination_check: f64,
     /// Binning into tiles.
     pub bin: f64,
     /// Cleaning the tiles (wall clock).
@@ -470,6 +480,14 @@ pub fn clean_file(
             report.iterations = settings.iterations;
         }
         report.seconds.noise_check = t.elapsed().as_secs_f64();
+        // A cloud crowded with outliers gets the spacing test (`SpacingTest`), judged on the sample too.
+        let t = Instant::now();
+        let fraction = sample.len() as f64 / count as f64;
+        if let Some(check) = settings.flag_sparse_if_contaminated(networks, &sample, fraction)? {
+            report.contaminated_share = Some(check.share);
+            report.typical_spacing = check.spacing;
+        }
+        report.seconds.contamination_check = t.elapsed().as_secs_f64();
         drop(sample);
         report.radius = choice.radius;
         report.radius_reason = choice.reason.clone();
@@ -644,6 +662,7 @@ pub fn clean_file(
             network: total.flagged_network as u64,
             isolation: total.flagged_isolation as u64,
             off_surface: total.flagged_off_surface as u64,
+            spacing: total.flagged_spacing as u64,
         };
         report.denoise_patches = total.denoise_patches;
         report.mean_passes = total.core_passes / total.core.max(1) as f64;

@@ -66,6 +66,13 @@ pub struct Settings {
     /// the local jet through its [`SURFACE_NEIGHBOURS`] nearest others than this many times the median of that
     /// distance around it, and farther than the typical spacing ([`off_surface_points`]); `None`: not run.
     pub off_surface: Option<f64>,
+    /// In a cloud the outlier network finds crowded with outliers, also flag the points it kept that are sparser
+    /// than the cloud's typical spacing ([`SpacingTest`], [`Settings::contamination_check`]); `None`: never.
+    pub spacing: Option<SpacingTest>,
+    /// The cloud's typical spacing (its points' median distance to their [`SPACING_K`]-th nearest kept point),
+    /// set by [`Settings::flag_sparse_if_contaminated`] where the cloud is contaminated: the spacing test runs
+    /// only with it. `None` until then.
+    pub typical_spacing: Option<f64>,
     /// Inflation: neighbours averaged (PointCleanNet's k = 100), capped at the radius.
     pub inflation_k: usize,
     /// Global seed of the patch draws.
@@ -90,15 +97,101 @@ impl Settings {
             outlier_radius: None,
             isolation: Some(ISOLATION_FACTOR),
             off_surface: Some(SURFACE_FACTOR),
+            spacing: Some(SpacingTest::default()),
+            typical_spacing: None,
             inflation_k: 100,
             seed: 0,
             threads: 1,
         }
     }
 
-    /// Does the outlier stage run a geometric test (isolation, off-surface) beside the network?
+    /// Does the outlier stage run a geometric test (isolation, off-surface, spacing) beside the network?
     pub fn geometric_tests(&self) -> bool {
-        self.isolation.is_some() || self.off_surface.is_some()
+        self.isolation.is_some() || self.off_surface.is_some() || self.sparse_limit().is_some()
+    }
+
+    /// The distance beyond which the spacing test flags a point's [`SPACING_K`]-th nearest kept point, where the
+    /// test runs (a spacing test and a contaminated cloud's typical spacing).
+    fn sparse_limit(&self) -> Option<f64> {
+        Some(self.spacing?.factor * self.typical_spacing?)
+    }
+
+    /// Is the cloud that `sample` is drawn from (`fraction` of its points) crowded with outliers? `None` where
+    /// the check does not run (no spacing test, or too few points); otherwise the share of the sample that `net`
+    /// flags and, where that is at least [`SpacingTest::share`], the cloud's typical spacing: the lower median,
+    /// over the sample points the network kept, of the distance to their [`SPACING_K`]-th nearest kept point,
+    /// scaled by √`fraction` to the full cloud's density (exact for a whole cloud; for a sparser sample of a
+    /// surface, the expected ratio). It runs the outlier network over the whole sample; the same sample gives
+    /// the same verdict whatever the threads.
+    pub fn contamination_check(
+        &self,
+        net: &Network,
+        sample: &[[f64; 3]],
+        fraction: f64,
+    ) -> Result<Option<ContaminationCheck>> {
+        let Some(test) = self.spacing else {
+            return Ok(None);
+        };
+        if sample.len() <= SPACING_K {
+            return Ok(None);
+        }
+        // As the tiles decide: above the threshold (a NaN score is kept).
+        let outlier = |p: f32| p > self.threshold;
+        let flagged = |scores: &[f32]| scores.iter().filter(|&&p| outlier(p)).count() as f64;
+        // First a few points: a clean cloud stops there, at a fraction of the network's cost.
+        let probed = probe_points(sample.len(), CONTAMINATION_PROBES, self.seed);
+        let quick = outlier_scores_at(sample, net, self, &probed)?;
+        let share = flagged(&quick) / probed.len().max(1) as f64;
+        if share < 0.5 * test.share {
+            return Ok(Some(ContaminationCheck {
+                share,
+                points: probed.len(),
+                spacing: None,
+            }));
+        }
+        let all: Vec<usize> = (0..sample.len()).collect();
+        let scores = outlier_scores_at(sample, net, self, &all)?;
+        let kept: Vec<[f64; 3]> = sample
+            .iter()
+            .zip(&scores)
+            .filter(|(_, &p)| !outlier(p))
+            .map(|(x, _)| *x)
+            .collect();
+        let share = 1.0 - kept.len() as f64 / sample.len() as f64;
+        let spacing = if share >= test.share && kept.len() > SPACING_K {
+            let (cloud, _) = whole_cloud(&kept);
+            let gaps = par_map(kept.len(), self.threads, |i| {
+                let (mut scratch, mut near) = (Vec::new(), Vec::new());
+                cloud.knn(&kept[i], SPACING_K + 1, None, &mut scratch, &mut near);
+                near.get(SPACING_K).map_or(f64::NAN, |m| m.dist)
+            });
+            Some(lower_median(gaps.into_iter()) * fraction.clamp(0.0, 1.0).sqrt()).filter(|s| *s > 0.0)
+        } else {
+            None
+        };
+        Ok(Some(ContaminationCheck {
+            share,
+            points: sample.len(),
+            spacing,
+        }))
+    }
+
+    /// Where `networks` detect outliers, runs [`contamination_check`](Self::contamination_check) on `sample` and
+    /// sets [`typical_spacing`](Self::typical_spacing) from it (so that the spacing test runs on a contaminated
+    /// cloud, and not on another); the verdict, where the check ran.
+    pub fn flag_sparse_if_contaminated(
+        &mut self,
+        networks: &Networks,
+        sample: &[[f64; 3]],
+        fraction: f64,
+    ) -> Result<Option<ContaminationCheck>> {
+        self.typical_spacing = None;
+        let Some(net) = networks.outliers else {
+            return Ok(None);
+        };
+        let check = self.contamination_check(net, sample, fraction)?;
+        self.typical_spacing = check.and_then(|c| c.spacing);
+        Ok(check)
     }
 
     /// The radius the outlier pass of `net` cuts its patches at.
@@ -161,6 +254,56 @@ pub struct NoiseFreeCheck {
     pub share: f64,
     /// At least [`PassSchedule::noise_free`]: the cloud is left undenoised.
     pub noise_free: bool,
+}
+
+/// The spacing test of the outlier stage ([`Settings::spacing`]): in a cloud where the outlier network flags at
+/// least `share` of the points (the synthetic outlier sets of the paper's protocol: 22–27 %; real scans: at most
+/// 2.6 %, `docs/MODELS.md`), a point the network kept whose [`SPACING_K`]-th nearest kept point lies farther than
+/// `factor` times the cloud's typical such distance is an outlier too. It is a radius filter whose radius follows
+/// the cloud's own spacing: where outliers crowd a cloud they can also crowd the surface around the ones the
+/// network missed, which the isolation test, judging by the spacing around a point, then cannot see.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpacingTest {
+    /// Times the typical spacing beyond which a point is sparse.
+    pub factor: f64,
+    /// Share of the points the network flags from which a cloud counts as contaminated.
+    pub share: f64,
+}
+
+impl Default for SpacingTest {
+    /// [`SPACING_FACTOR`] from [`CONTAMINATED_SHARE`].
+    fn default() -> SpacingTest {
+        SpacingTest {
+            factor: SPACING_FACTOR,
+            share: CONTAMINATED_SHARE,
+        }
+    }
+}
+
+/// Neighbour whose distance the spacing test reads: the 8th.
+pub const SPACING_K: usize = 8;
+
+/// The default [`SpacingTest::factor`] (`docs/MODELS.md`: the one of 1.4, 1.5 and 1.6, with the 6th or the 8th
+/// neighbour, that gave at least the best radius filter's F1 and F2 on every training outlier set).
+pub const SPACING_FACTOR: f64 = 1.5;
+
+/// The default [`SpacingTest::share`]: above the 2.6 % the default flags on any real scan, below the 22 % the
+/// network flags on any synthetic set with 30 % outliers.
+pub const CONTAMINATED_SHARE: f64 = 0.1;
+
+/// Points of the sample that [`Settings::contamination_check`] scores first (drawn by the seed); the rest only
+/// where those give at least half the contaminated share.
+pub const CONTAMINATION_PROBES: usize = 256;
+
+/// The verdict of [`Settings::contamination_check`] on a cloud.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContaminationCheck {
+    /// Share of the points the outlier network flags, of those it scored.
+    pub share: f64,
+    /// Points scored: the probes where they settled it, or the whole sample.
+    pub points: usize,
+    /// The cloud's typical spacing where the share makes it contaminated ([`Settings::typical_spacing`]).
+    pub spacing: Option<f64>,
 }
 
 /// Key (σ̂ / r) below which a point reads noise-free for [`PassSchedule::noise_free`]: a third of where the
@@ -617,6 +760,8 @@ pub struct TileStats {
     pub flagged_isolation: usize,
     /// Core points the off-surface test adds to those two.
     pub flagged_off_surface: usize,
+    /// Core points the spacing test adds to those three.
+    pub flagged_spacing: usize,
 }
 
 impl TileStats {
@@ -634,6 +779,7 @@ impl TileStats {
         self.flagged_network += o.flagged_network;
         self.flagged_isolation += o.flagged_isolation;
         self.flagged_off_surface += o.flagged_off_surface;
+        self.flagged_spacing += o.flagged_spacing;
     }
 }
 
@@ -661,10 +807,12 @@ pub struct TileInput<'a> {
 }
 
 /// Cleans a whole in-memory cloud (every point is core), e.g. for the quality benchmark. A cloud that reads
-/// noise-free ([`Settings::noise_free_check`] on the whole cloud) is not denoised.
+/// noise-free ([`Settings::noise_free_check`] on the whole cloud) is not denoised; one crowded with outliers
+/// ([`Settings::contamination_check`]) gets the spacing test.
 pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -> Result<(Cleaned, TileStats)> {
     let mut settings = settings.clone();
     settings.skip_denoising_if_noise_free(networks, xyz);
+    settings.flag_sparse_if_contaminated(networks, xyz, 1.0)?;
     let original: Vec<u64> = (0..xyz.len() as u64).collect();
     let dist = vec![0.0; xyz.len()];
     clean_tile(
@@ -772,11 +920,15 @@ pub fn clean_tile(
             let off = s
                 .off_surface
                 .map_or_else(none, |f| off_surface(&sub, &sub_dist, m1 + eps, r, f, s.threads));
+            let sparse = s
+                .sparse_limit()
+                .map_or_else(none, |limit| sparse(&sub, &sub_dist, m1 + eps, r, limit, s.threads));
             for (k, &i) in kept.iter().enumerate() {
-                outlier[i] |= isolated[k] || off[k];
+                outlier[i] |= isolated[k] || off[k] || sparse[k];
                 if i < tile.core {
                     stats.flagged_isolation += isolated[k] as usize;
                     stats.flagged_off_surface += (off[k] && !isolated[k]) as usize;
+                    stats.flagged_spacing += (sparse[k] && !isolated[k] && !off[k]) as usize;
                 }
             }
             stats.neighbour_seconds += t.elapsed().as_secs_f64();
@@ -1238,6 +1390,34 @@ fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, thre
         let typical = lower_median(near.iter().map(|m| gap[m.index as usize]));
         // Where most neighbours are duplicates the typical distance is 0 and says nothing: no verdict.
         typical > 0.0 && gap[i] > factor * typical
+    })
+}
+
+/// `probes` distinct indices below `n` drawn by `seed`, increasing (all of them when `probes` ≥ `n`).
+fn probe_points(n: usize, probes: usize, seed: u64) -> Vec<usize> {
+    if probes >= n {
+        return (0..n).collect();
+    }
+    let mut rng = SplitMix64::new(seed ^ 0xC0_47A3);
+    let mut chosen = std::collections::BTreeSet::new();
+    while chosen.len() < probes {
+        chosen.insert(rng.below(n as u64) as usize);
+    }
+    chosen.into_iter().collect()
+}
+
+/// The spacing test of the points within `margin` of the core (false elsewhere), on the cloud's positions: a point
+/// whose [`SPACING_K`]-th nearest other point lies farther than `limit` ([`Settings::sparse_limit`]), or that has
+/// fewer than [`SPACING_K`] others within r/2, where `limit` is below r/2. It reads r/2 from a point.
+fn sparse(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, limit: f64, threads: usize) -> Vec<bool> {
+    let cap = 0.5 * r;
+    par_map(dist.len(), threads, |i| {
+        if dist[i] > margin {
+            return false;
+        }
+        let (mut scratch, mut near) = (Vec::new(), Vec::new());
+        cloud.knn(&cloud.xyz()[i], SPACING_K + 1, Some(cap), &mut scratch, &mut near);
+        near.get(SPACING_K).map_or(cap, |m| m.dist) > limit
     })
 }
 

@@ -73,12 +73,13 @@ fn untrained() -> Network {
     Network::untrained(&Config::tiny(Stage::Outliers, Head::Dense), 4).unwrap()
 }
 
-/// Settings for `nets` with both geometric tests off and the threshold at the score that `below` / `of` of the
+/// Settings for `nets` with the geometric tests off and the threshold at the score that `below` / `of` of the
 /// points of `pts` reach (an untrained network's verdicts: the rest are flagged), and that run's result.
 fn network_alone(pts: &[[f64; 3]], nets: &Networks, below: usize, of: usize) -> (Settings, Cleaned) {
     let mut s = Settings::new(14.3);
     s.isolation = None;
     s.off_surface = None;
+    s.spacing = None;
     let (alone, _) = clean_cloud(pts, nets, &s).unwrap();
     let mut scores = alone.score.clone();
     scores.sort_by(f32::total_cmp);
@@ -163,4 +164,106 @@ fn a_run_flags_the_union_of_the_network_and_both_tests_among_the_points_it_kept(
     let (run, _) = clean_cloud(&pts, &nets, &s).unwrap();
     assert_eq!(run.outlier, expected);
     assert_eq!(run.score, alone.score, "the score stays the network's");
+}
+
+/// A 50 × 50 grid on z = 0 (spacing 1) and 600 strays uniform in the box 10 spacings above it.
+fn grid_under_a_cloud_of_strays() -> Vec<[f64; 3]> {
+    let mut pts: Vec<[f64; 3]> = (0..50 * 50).map(|i| [(i % 50) as f64, (i / 50) as f64, 0.0]).collect();
+    let mut rng = SplitMix64::new(21);
+    for _ in 0..600 {
+        pts.push([rng.uniform() * 50.0, rng.uniform() * 50.0, rng.uniform() * 10.0]);
+    }
+    pts
+}
+
+/// By brute force: which of `pts` have their 8th nearest other point (capped at `cap`) farther than `limit`.
+fn sparser_than(pts: &[[f64; 3]], limit: f64, cap: f64) -> Vec<bool> {
+    eighth_distances(pts).into_iter().map(|d| d.min(cap) > limit).collect()
+}
+
+/// By brute force: each point's distance to its 8th nearest other point.
+fn eighth_distances(pts: &[[f64; 3]]) -> Vec<f64> {
+    pts.iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let mut d: Vec<f64> = (0..pts.len())
+                .filter(|&j| j != i)
+                .map(|j| (0..3).map(|k| (pts[j][k] - p[k]).powi(2)).sum::<f64>().sqrt())
+                .collect();
+            d.sort_by(f64::total_cmp);
+            d[7]
+        })
+        .collect()
+}
+
+#[test]
+fn a_cloud_the_network_finds_crowded_gets_the_spacing_test_among_the_points_it_kept() {
+    use pointclean_pipeline::{SpacingTest, CONTAMINATED_SHARE, SPACING_FACTOR};
+    let pts = grid_under_a_cloud_of_strays();
+    let net = untrained();
+    let nets = Networks {
+        outliers: Some(&net),
+        denoise: None,
+    };
+    assert_eq!(
+        Settings::new(14.3).spacing,
+        Some(SpacingTest::default()),
+        "on by default"
+    );
+    assert_eq!(
+        SpacingTest::default(),
+        SpacingTest {
+            factor: SPACING_FACTOR,
+            share: CONTAMINATED_SHARE
+        }
+    );
+    // An untrained network flagging a quarter of the points: a crowded cloud.
+    let (mut s, alone) = network_alone(&pts, &nets, 3, 4);
+    let flagged = alone.outlier.iter().filter(|&&f| f).count();
+    s.spacing = Some(SpacingTest::default());
+    let check = s.contamination_check(&net, &pts, 1.0).unwrap().unwrap();
+    assert_eq!(check.points, pts.len(), "past the probes, the whole cloud is scored");
+    assert!(
+        (check.share - flagged as f64 / pts.len() as f64).abs() < 1e-12,
+        "{check:?}"
+    );
+    let (kept, sub) = kept(&pts, &alone.outlier);
+    let mut gaps = eighth_distances(&sub);
+    gaps.sort_by(f64::total_cmp);
+    let typical = gaps[(gaps.len() - 1) / 2];
+    let spacing = check.spacing.unwrap();
+    assert!(
+        (spacing - typical).abs() <= 1e-12 * typical,
+        "{spacing} against {typical}"
+    );
+    let sparse = sparser_than(&sub, SPACING_FACTOR * spacing, 0.5 * 14.3);
+    assert!(sparse.iter().any(|&f| f), "the test flags some strays");
+    let mut expected = alone.outlier.clone();
+    for k in 0..kept.len() {
+        expected[kept[k]] |= sparse[k];
+    }
+    let (run, _) = clean_cloud(&pts, &nets, &s).unwrap();
+    assert_eq!(run.outlier, expected);
+    let strays = (50 * 50..pts.len())
+        .filter(|&i| run.outlier[i] && !alone.outlier[i])
+        .count();
+    assert!(strays > 0, "the test adds strays the network kept");
+
+    // The same network flagging a twentieth: not crowded, no test, the network's flags.
+    let (mut s, alone) = network_alone(&pts, &nets, 19, 20);
+    s.spacing = Some(SpacingTest::default());
+    let check = s.contamination_check(&net, &pts, 1.0).unwrap().unwrap();
+    assert!(check.share < CONTAMINATED_SHARE && check.spacing.is_none(), "{check:?}");
+    assert_eq!(clean_cloud(&pts, &nets, &s).unwrap().0.outlier, alone.outlier);
+    // A share of 0 makes any cloud crowded.
+    s.spacing = Some(SpacingTest {
+        share: 0.0,
+        ..SpacingTest::default()
+    });
+    assert!(s
+        .contamination_check(&net, &pts, 1.0)
+        .unwrap()
+        .unwrap()
+        .spacing
+        .is_some());
 }

@@ -483,7 +483,7 @@ pub fn clean_file(
         // A cloud crowded with outliers gets the spacing test (`SpacingTest`), judged on the sample too.
         let t = Instant::now();
         let fraction = sample.len() as f64 / count as f64;
-        if let Some(check) = settings.flag_sparse_if_contaminated(networks, &sample, fraction)? {
+        if let Some(check) = settings.flag_sparse_if_contaminated(networks, &sample, fraction, cancel)? {
             report.contaminated_share = Some(check.share);
             report.typical_spacing = check.spacing;
         }

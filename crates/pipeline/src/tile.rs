@@ -122,12 +122,13 @@ impl Settings {
     /// over the sample points the network kept, of the distance to their [`SPACING_K`]-th nearest kept point,
     /// scaled by √`fraction` to the full cloud's density (exact for a whole cloud; for a sparser sample of a
     /// surface, the expected ratio). It runs the outlier network over the whole sample; the same sample gives
-    /// the same verdict whatever the threads.
+    /// the same verdict whatever the threads. `cancel` stops it.
     pub fn contamination_check(
         &self,
         net: &Network,
         sample: &[[f64; 3]],
         fraction: f64,
+        cancel: &Cancel,
     ) -> Result<Option<ContaminationCheck>> {
         let Some(test) = self.spacing else {
             return Ok(None);
@@ -140,7 +141,7 @@ impl Settings {
         let flagged = |scores: &[f32]| scores.iter().filter(|&&p| outlier(p)).count() as f64;
         // First a few points: a clean cloud stops there, at a fraction of the network's cost.
         let probed = probe_points(sample.len(), CONTAMINATION_PROBES, self.seed);
-        let quick = outlier_scores_at(sample, net, self, &probed)?;
+        let quick = scores_at(sample, net, self, &probed, cancel)?;
         let share = flagged(&quick) / probed.len().max(1) as f64;
         if share < 0.5 * test.share {
             return Ok(Some(ContaminationCheck {
@@ -150,7 +151,7 @@ impl Settings {
             }));
         }
         let all: Vec<usize> = (0..sample.len()).collect();
-        let scores = outlier_scores_at(sample, net, self, &all)?;
+        let scores = scores_at(sample, net, self, &all, cancel)?;
         let kept: Vec<[f64; 3]> = sample
             .iter()
             .zip(&scores)
@@ -184,12 +185,13 @@ impl Settings {
         networks: &Networks,
         sample: &[[f64; 3]],
         fraction: f64,
+        cancel: &Cancel,
     ) -> Result<Option<ContaminationCheck>> {
         self.typical_spacing = None;
         let Some(net) = networks.outliers else {
             return Ok(None);
         };
-        let check = self.contamination_check(net, sample, fraction)?;
+        let check = self.contamination_check(net, sample, fraction, cancel)?;
         self.typical_spacing = check.and_then(|c| c.spacing);
         Ok(check)
     }
@@ -812,7 +814,7 @@ pub struct TileInput<'a> {
 pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -> Result<(Cleaned, TileStats)> {
     let mut settings = settings.clone();
     settings.skip_denoising_if_noise_free(networks, xyz);
-    settings.flag_sparse_if_contaminated(networks, xyz, 1.0)?;
+    settings.flag_sparse_if_contaminated(networks, xyz, 1.0, &Cancel::default())?;
     let original: Vec<u64> = (0..xyz.len() as u64).collect();
     let dist = vec![0.0; xyz.len()];
     clean_tile(
@@ -836,6 +838,11 @@ pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -
 /// # Panics
 /// If an index of `which` is not below `xyz.len()`.
 pub fn outlier_scores_at(xyz: &[[f64; 3]], net: &Network, s: &Settings, which: &[usize]) -> Result<Vec<f32>> {
+    scores_at(xyz, net, s, which, &Cancel::default())
+}
+
+/// [`outlier_scores_at`], stopped by `cancel`.
+fn scores_at(xyz: &[[f64; 3]], net: &Network, s: &Settings, which: &[usize], cancel: &Cancel) -> Result<Vec<f32>> {
     let n = xyz.len();
     let (cloud, dist) = whole_cloud(xyz);
     let mut need = vec![false; n];
@@ -852,7 +859,7 @@ pub fn outlier_scores_at(xyz: &[[f64; 3]], net: &Network, s: &Settings, which: &
         0.0,
         0,
         &s.outlier_pass(net),
-        &Cancel::default(),
+        cancel,
         &mut stats,
     )?;
     Ok(which.iter().map(|&i| pred[i]).collect())

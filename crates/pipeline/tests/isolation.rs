@@ -2,7 +2,9 @@
 //! density, the surface is not, and a region whose points are all far apart is left to the network.
 
 use pointclean_model::{Config, Head, Stage};
-use pointclean_pipeline::{clean_cloud, isolated_points, Cleaned, Network, Networks, Settings, ISOLATION_FACTOR};
+use pointclean_pipeline::{
+    clean_cloud, isolated_points, Cancel, Cleaned, Network, Networks, Settings, ISOLATION_FACTOR,
+};
 use pointclean_spatial::SplitMix64;
 
 /// A 120 × 120 grid on z = 0 with spacing `spacing`, then `off` points 4–6 spacings above random grid points.
@@ -221,7 +223,10 @@ fn a_cloud_the_network_finds_crowded_gets_the_spacing_test_among_the_points_it_k
     let (mut s, alone) = network_alone(&pts, &nets, 3, 4);
     let flagged = alone.outlier.iter().filter(|&&f| f).count();
     s.spacing = Some(SpacingTest::default());
-    let check = s.contamination_check(&net, &pts, 1.0).unwrap().unwrap();
+    let check = s
+        .contamination_check(&net, &pts, 1.0, &Cancel::default())
+        .unwrap()
+        .unwrap();
     assert_eq!(check.points, pts.len(), "past the probes, the whole cloud is scored");
     assert!(
         (check.share - flagged as f64 / pts.len() as f64).abs() < 1e-12,
@@ -252,16 +257,26 @@ fn a_cloud_the_network_finds_crowded_gets_the_spacing_test_among_the_points_it_k
     // The same network flagging a twentieth: not crowded, no test, the network's flags.
     let (mut s, alone) = network_alone(&pts, &nets, 19, 20);
     s.spacing = Some(SpacingTest::default());
-    let check = s.contamination_check(&net, &pts, 1.0).unwrap().unwrap();
+    let check = s
+        .contamination_check(&net, &pts, 1.0, &Cancel::default())
+        .unwrap()
+        .unwrap();
     assert!(check.share < CONTAMINATED_SHARE && check.spacing.is_none(), "{check:?}");
     assert_eq!(clean_cloud(&pts, &nets, &s).unwrap().0.outlier, alone.outlier);
+    // A set flag stops the check.
+    let (cancel, flag) = Cancel::new();
+    flag.store(true, std::sync::atomic::Ordering::Relaxed);
+    assert!(matches!(
+        s.contamination_check(&net, &pts, 1.0, &cancel),
+        Err(pointclean_pipeline::Error::Cancelled)
+    ));
     // A share of 0 makes any cloud crowded.
     s.spacing = Some(SpacingTest {
         share: 0.0,
         ..SpacingTest::default()
     });
     assert!(s
-        .contamination_check(&net, &pts, 1.0)
+        .contamination_check(&net, &pts, 1.0, &Cancel::default())
         .unwrap()
         .unwrap()
         .spacing

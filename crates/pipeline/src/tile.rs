@@ -150,8 +150,12 @@ impl Settings {
                 spacing: None,
             }));
         }
-        let all: Vec<usize> = (0..sample.len()).collect();
-        let scores = scores_at(sample, net, self, &all, cancel)?;
+        let scores = if probed.len() == sample.len() {
+            quick
+        } else {
+            let all: Vec<usize> = (0..sample.len()).collect();
+            scores_at(sample, net, self, &all, cancel)?
+        };
         let kept: Vec<[f64; 3]> = sample
             .iter()
             .zip(&scores)
@@ -289,8 +293,8 @@ pub const SPACING_K: usize = 8;
 /// neighbour, that gave at least the best radius filter's F1 and F2 on every training outlier set).
 pub const SPACING_FACTOR: f64 = 1.5;
 
-/// The default [`SpacingTest::share`]: above the 2.6 % the default flags on any real scan, below the 22 % the
-/// network flags on any synthetic set with 30 % outliers.
+/// The default [`SpacingTest::share`]: above the 2.6 % the network flags on any real scan, below the 22 % it
+/// flags on any synthetic set with 30 % outliers.
 pub const CONTAMINATED_SHARE: f64 = 0.1;
 
 /// Points of the sample that [`Settings::contamination_check`] scores first (drawn by the seed); the rest only

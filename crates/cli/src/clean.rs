@@ -94,23 +94,8 @@ pub struct CleanArgs {
     /// grows with the noise around each point]
     #[arg(long)]
     pub denoise_radius: Option<String>,
-    /// Outlier stage: also flag points whose 4th neighbour is more than this many times farther than is typical
-    /// around them, or `off` for the network alone [default: 3]
-    #[arg(long)]
-    pub isolation: Option<String>,
-    /// Outlier stage: also flag points farther from the local surface than this many times the typical distance
-    /// around them (and than the spacing), or `off` [default: 24]
-    #[arg(long)]
-    pub off_surface: Option<String>,
-    /// Outlier stage, in a cloud the network finds crowded with outliers (see --contaminated): also flag points
-    /// whose 8th nearest kept point is more than this many times the cloud's typical such distance away, or
-    /// `off` [default: 1.5]
-    #[arg(long)]
-    pub spacing: Option<String>,
-    /// Outlier stage: the share of the points the network must flag for the cloud to count as crowded with
-    /// outliers and get the --spacing test; 0 runs it on any cloud [default: 0.1]
-    #[arg(long)]
-    pub contaminated: Option<String>,
+    #[command(flatten)]
+    pub tests: OutlierTestArgs,
     /// Denoiser: leave the cloud undenoised when at least this share of its points reads noise-free (a noise
     /// estimate below 0.005 r), or `off` to denoise whatever it reads. What reads as noise on such a cloud
     /// is detail (vegetation over clean ground, ornaments). Only with `--iterations auto` [default: 0.1]
@@ -225,15 +210,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         .as_deref()
         .map(|v| parse_fraction("--outlier-radius", v))
         .transpose()?;
-    set_outlier_tests(
-        &mut settings,
-        &OutlierTests {
-            isolation: args.isolation.as_deref(),
-            off_surface: args.off_surface.as_deref(),
-            spacing: args.spacing.as_deref(),
-            contaminated: args.contaminated.as_deref(),
-        },
-    )?;
+    args.tests.apply(&mut settings)?;
     set_noise_free(&mut settings, args.noise_free.as_deref())?;
     if let Some(v) = &args.denoise_radius {
         settings.set_denoise_scale(parse_fraction("--denoise-radius", v)?);
@@ -348,51 +325,60 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     Ok(())
 }
 
-/// The outlier stage's geometric tests as given on a command line (`clean`, `bench quality`); `None`: the default.
-#[derive(Debug, Default, Clone, Copy)]
-pub struct OutlierTests<'a> {
-    /// `--isolation`.
-    pub isolation: Option<&'a str>,
-    /// `--off-surface`.
-    pub off_surface: Option<&'a str>,
-    /// `--spacing`.
-    pub spacing: Option<&'a str>,
-    /// `--contaminated`.
-    pub contaminated: Option<&'a str>,
+/// The outlier stage's geometric tests, as `clean` and `bench quality` take them; `None`: the default.
+#[derive(Args, Debug, Default, Clone)]
+pub struct OutlierTestArgs {
+    /// Outlier stage: also flag points whose 4th neighbour is more than this many times farther than is typical
+    /// around them, or `off` for the network alone [default: 3]
+    #[arg(long)]
+    pub isolation: Option<String>,
+    /// Outlier stage: also flag points farther from the local surface than this many times the typical distance
+    /// around them (and than the spacing), or `off` [default: 24]
+    #[arg(long)]
+    pub off_surface: Option<String>,
+    /// Outlier stage, in a cloud the network finds crowded with outliers (see --contaminated): also flag points
+    /// whose 8th nearest kept point is more than this many times the cloud's typical such distance away, or
+    /// `off` [default: 1.5]
+    #[arg(long)]
+    pub spacing: Option<String>,
+    /// Outlier stage: the share of the points the network must flag for the cloud to count as crowded with
+    /// outliers and get the --spacing test; 0 runs it on any cloud [default: 0.1]
+    #[arg(long)]
+    pub contaminated: Option<String>,
 }
 
-impl OutlierTests<'_> {
+impl OutlierTestArgs {
     /// Were they all left at their defaults?
     pub fn is_default(&self) -> bool {
         self.isolation.is_none() && self.off_surface.is_none() && self.spacing.is_none() && self.contaminated.is_none()
     }
-}
 
-/// The tests given into `settings`.
-pub fn set_outlier_tests(settings: &mut Settings, tests: &OutlierTests) -> Result<()> {
-    if let Some(v) = tests.isolation {
-        settings.isolation = parse_test_factor("--isolation", v)?;
-    }
-    if let Some(v) = tests.off_surface {
-        settings.off_surface = parse_test_factor("--off-surface", v)?;
-    }
-    if let Some(v) = tests.spacing {
-        settings.spacing = parse_test_factor("--spacing", v)?.map(|factor| SpacingTest {
-            factor,
-            ..settings.spacing.unwrap_or_default()
-        });
-    }
-    if let Some(v) = tests.contaminated {
-        let share = match v.parse::<f64>() {
-            Ok(f) if (0.0..=1.0).contains(&f) => f,
-            _ => anyhow::bail!("--contaminated {v}: expected a share of the points in [0, 1]"),
-        };
-        match &mut settings.spacing {
-            Some(t) => t.share = share,
-            None => anyhow::bail!("--contaminated {v}: the spacing test is off (--spacing off)"),
+    /// The tests given, into `settings`.
+    pub fn apply(&self, settings: &mut Settings) -> Result<()> {
+        if let Some(v) = &self.isolation {
+            settings.isolation = parse_test_factor("--isolation", v)?;
         }
+        if let Some(v) = &self.off_surface {
+            settings.off_surface = parse_test_factor("--off-surface", v)?;
+        }
+        if let Some(v) = &self.spacing {
+            settings.spacing = parse_test_factor("--spacing", v)?.map(|factor| SpacingTest {
+                factor,
+                ..settings.spacing.unwrap_or_default()
+            });
+        }
+        if let Some(v) = &self.contaminated {
+            let share = match v.parse::<f64>() {
+                Ok(f) if (0.0..=1.0).contains(&f) => f,
+                _ => anyhow::bail!("--contaminated {v}: expected a share of the points in [0, 1]"),
+            };
+            match &mut settings.spacing {
+                Some(t) => t.share = share,
+                None => anyhow::bail!("--contaminated {v}: the spacing test is off (--spacing off)"),
+            }
+        }
+        Ok(())
     }
-    Ok(())
 }
 
 /// `--noise-free`, where given, into `settings` (as `clean` and `bench quality` take it): a share in (0, 1], or

@@ -355,19 +355,9 @@ pub struct BenchOptions {
     /// sets out.
     #[arg(long, num_args = 0.., value_parser = parse_level)]
     pub outlier_levels: Option<Vec<f64>>,
-    /// Our outlier stage's isolation factor, or `off` (as `clean --isolation`) [default: 3]
-    #[arg(long)]
-    pub isolation: Option<String>,
-    /// Our outlier stage's off-surface factor, or `off` (as `clean --off-surface`) [default: 24]
-    #[arg(long)]
-    pub off_surface: Option<String>,
-    /// Our outlier stage's spacing factor, or `off` (as `clean --spacing`) [default: 1.5]
-    #[arg(long)]
-    pub spacing: Option<String>,
-    /// The share of flagged points from which our outlier stage runs the spacing test (as `clean
-    /// --contaminated`) [default: 0.1]
-    #[arg(long)]
-    pub contaminated: Option<String>,
+    /// Our outlier stage's tests (as `clean` takes them).
+    #[command(flatten)]
+    pub tests: crate::clean::OutlierTestArgs,
     /// Our denoiser's noise-free share, or `off` (as `clean --noise-free`) [default: 0.1]
     #[arg(long)]
     pub noise_free: Option<String>,
@@ -464,13 +454,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         crate::clean::set_iterations(&mut settings, &o.iterations, 1.0)?;
         settings.coverage = o.coverage;
         settings.threads = o.threads;
-        let tests = crate::clean::OutlierTests {
-            isolation: o.isolation.as_deref(),
-            off_surface: o.off_surface.as_deref(),
-            spacing: o.spacing.as_deref(),
-            contaminated: o.contaminated.as_deref(),
-        };
-        crate::clean::set_outlier_tests(&mut settings, &tests)?;
+        o.tests.apply(&mut settings)?;
         crate::clean::set_noise_free(&mut settings, o.noise_free.as_deref())?;
         if o.no_jet {
             settings.drop_jet();
@@ -478,7 +462,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         let default = o.model == "default"
             && o.iterations == "auto"
             && o.coverage == 4.0
-            && tests.is_default()
+            && o.tests.is_default()
             && o.noise_free.is_none()
             && !o.no_jet;
         Some(Ours {

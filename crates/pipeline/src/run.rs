@@ -1,8 +1,9 @@
 //! `clean_file`: the streaming run over a file, as stages joined by bounded channels.
 //!
-//! 1. **scan** (reader thread → main): bounds, count and a sample for the radius and for the noise-free check
-//!    ([`Settings::noise_free_check`]: a cloud that reads noise-free is not denoised); points already classified
-//!    as noise are set aside when asked.
+//! 1. **scan** (reader thread → main): bounds, count and a sample for the radius and for the two cloud-wide
+//!    checks ([`Settings::noise_free_check`]: a cloud that reads noise-free is not denoised;
+//!    [`Settings::contamination_check`]: one crowded with outliers gets the spacing test); points already
+//!    classified as noise are set aside when asked.
 //! 2. **bin** (reader thread → main): every point into its tile's spill file ([`SpillWriter`]).
 //! 3. **clean** (`workers` threads): each takes the next tile, loads core + halo, runs [`clean_tile`], writes the
 //!    core results to the results spill and reports to the main thread over a bounded channel. Planned tiles use
@@ -437,6 +438,8 @@ pub fn clean_file(
     let mut tiles_with_points = Vec::new();
 
     if let Some(extent) = bounds {
+        // The sample's share of the cloud's points (1 up to 400k points).
+        let fraction = sample.len() as f64 / count as f64;
         // 2. Radius and tiling.
         // `auto`: the median ball holds AUTO_BALL_PATCHES patches' worth of points, the density the networks were
         // trained at (see AUTO_BALL_PATCHES).
@@ -447,13 +450,7 @@ pub fn clean_file(
                 .map_or(128, |n| n.config().points);
         let choice = options
             .radius
-            .resolve(
-                extent.diagonal(),
-                &sample,
-                sample.len() as f64 / count as f64,
-                points,
-                options.settings.seed,
-            )
+            .resolve(extent.diagonal(), &sample, fraction, points, options.settings.seed)
             .ok_or_else(|| {
                 Error::Options(format!(
                     "{}: too few points ({count}) to choose a radius from the density; pass --radius",
@@ -482,7 +479,6 @@ pub fn clean_file(
         report.seconds.noise_check = t.elapsed().as_secs_f64();
         // A cloud crowded with outliers gets the spacing test (`SpacingTest`), judged on the sample too.
         let t = Instant::now();
-        let fraction = sample.len() as f64 / count as f64;
         if let Some(check) = settings.flag_sparse_if_contaminated(networks, &sample, fraction, cancel)? {
             report.contaminated_share = Some(check.share);
             report.typical_spacing = check.spacing;

@@ -140,8 +140,9 @@ impl Settings {
         let outlier = |p: f32| p > self.threshold;
         let flagged = |scores: &[f32]| scores.iter().filter(|&&p| outlier(p)).count() as f64;
         // First a few points: a clean cloud stops there, at a fraction of the network's cost.
+        let (cloud, dist) = whole_cloud(sample);
         let probed = probe_points(sample.len(), CONTAMINATION_PROBES, self.seed);
-        let quick = scores_at(sample, net, self, &probed, cancel)?;
+        let quick = scores_at(&cloud, &dist, net, self, &probed, cancel)?;
         let share = flagged(&quick) / probed.len().max(1) as f64;
         if share < 0.5 * test.share {
             return Ok(Some(ContaminationCheck {
@@ -154,7 +155,7 @@ impl Settings {
             quick
         } else {
             let all: Vec<usize> = (0..sample.len()).collect();
-            scores_at(sample, net, self, &all, cancel)?
+            scores_at(&cloud, &dist, net, self, &all, cancel)?
         };
         let kept: Vec<[f64; 3]> = sample
             .iter()
@@ -164,11 +165,9 @@ impl Settings {
             .collect();
         let share = 1.0 - kept.len() as f64 / sample.len() as f64;
         let spacing = if share >= test.share && kept.len() > SPACING_K {
-            let (cloud, _) = whole_cloud(&kept);
+            let (kept_cloud, _) = whole_cloud(&kept);
             let gaps = par_map(kept.len(), self.threads, |i| {
-                let (mut scratch, mut near) = (Vec::new(), Vec::new());
-                cloud.knn(&kept[i], SPACING_K + 1, None, &mut scratch, &mut near);
-                near.get(SPACING_K).map_or(f64::NAN, |m| m.dist)
+                spacing_distance(&kept_cloud, i, None).unwrap_or(f64::NAN)
             });
             Some(lower_median(gaps.into_iter()) * fraction.clamp(0.0, 1.0).sqrt()).filter(|s| *s > 0.0)
         } else {
@@ -842,23 +841,29 @@ pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -
 /// # Panics
 /// If an index of `which` is not below `xyz.len()`.
 pub fn outlier_scores_at(xyz: &[[f64; 3]], net: &Network, s: &Settings, which: &[usize]) -> Result<Vec<f32>> {
-    scores_at(xyz, net, s, which, &Cancel::default())
+    let (cloud, dist) = whole_cloud(xyz);
+    scores_at(&cloud, &dist, net, s, which, &Cancel::default())
 }
 
-/// [`outlier_scores_at`], stopped by `cancel`.
-fn scores_at(xyz: &[[f64; 3]], net: &Network, s: &Settings, which: &[usize], cancel: &Cancel) -> Result<Vec<f32>> {
-    let n = xyz.len();
-    let (cloud, dist) = whole_cloud(xyz);
-    let mut need = vec![false; n];
+/// [`outlier_scores_at`] on a whole cloud already indexed ([`whole_cloud`]), stopped by `cancel`.
+fn scores_at(
+    cloud: &Cloud,
+    dist: &[f64],
+    net: &Network,
+    s: &Settings,
+    which: &[usize],
+    cancel: &Cancel,
+) -> Result<Vec<f32>> {
+    let mut need = vec![false; cloud.len()];
     for &i in which {
         need[i] = true;
     }
     let mut stats = TileStats::default();
     let pred = predict(
         net,
-        &cloud,
-        xyz,
-        &dist,
+        cloud,
+        cloud.xyz(),
+        dist,
         &need,
         0.0,
         0,
@@ -1426,10 +1431,16 @@ fn sparse(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, limit: f64, threads:
         if dist[i] > margin {
             return false;
         }
-        let (mut scratch, mut near) = (Vec::new(), Vec::new());
-        cloud.knn(&cloud.xyz()[i], SPACING_K + 1, Some(cap), &mut scratch, &mut near);
-        near.get(SPACING_K).map_or(cap, |m| m.dist) > limit
+        spacing_distance(cloud, i, Some(cap)).unwrap_or(cap) > limit
     })
+}
+
+/// The distance from point `i` of `cloud` to its [`SPACING_K`]-th nearest other point (within `cap`, if given);
+/// `None` where it has fewer others (within `cap`).
+fn spacing_distance(cloud: &Cloud, i: usize, cap: Option<f64>) -> Option<f64> {
+    let (mut scratch, mut near) = (Vec::new(), Vec::new());
+    cloud.knn(&cloud.xyz()[i], SPACING_K + 1, cap, &mut scratch, &mut near);
+    near.get(SPACING_K).map(|m| m.dist)
 }
 
 /// Points whose local jet decides the off-surface test, and around a point whose offsets give the typical one.

@@ -748,6 +748,11 @@ fn clean_refuses_bad_input_and_its_own_input_in_one_line() {
             assert_one_line_error(&o, name);
         }
     }
+    for bad in ["-1", "inf", "NaN"] {
+        let flag = format!("--centre-weight={bad}");
+        let o = run(&["clean", las.to_str().unwrap(), "-o", out.to_str().unwrap(), &flag]);
+        assert_one_line_error(&o, "--centre-weight");
+    }
     for name in ["--isolation", "--off-surface"] {
         for bad in ["1", "0.5", "never", "inf"] {
             let flag = format!("{name}={bad}");

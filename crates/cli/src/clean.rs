@@ -84,6 +84,10 @@ pub struct CleanArgs {
     /// Dense denoiser: patches per point and pass (more is slower and smoother).
     #[arg(long, default_value_t = 4.0)]
     pub coverage: f64,
+    /// Dense denoiser: weight each patch's predictions by their distance from its centre, `(1 − 0.99·ρ²)^P` with
+    /// ρ the distance over the patch radius (0: the plain mean over the patches holding a point).
+    #[arg(long, default_value_t = pointclean_pipeline::CENTRE_WEIGHT)]
+    pub centre_weight: f64,
     /// Dense outlier network: patches per point (more is slower and surer).
     #[arg(long, default_value_t = 16.0)]
     pub outlier_coverage: f64,
@@ -204,6 +208,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     settings.seed = args.seed;
     settings.threshold = args.threshold;
     settings.coverage = args.coverage;
+    settings.centre_weight = check_centre_weight(args.centre_weight)?;
     settings.outlier_coverage = args.outlier_coverage;
     settings.outlier_radius = args
         .outlier_radius
@@ -397,6 +402,15 @@ pub fn set_noise_free(settings: &mut Settings, value: Option<&str>) -> Result<()
         _ => anyhow::bail!("--noise-free {v}: only with --iterations auto (a fixed count denoises every cloud)"),
     }
     Ok(())
+}
+
+/// `--centre-weight`: a power of 0 or more.
+pub fn check_centre_weight(p: f64) -> Result<f64> {
+    if p >= 0.0 && p.is_finite() {
+        Ok(p)
+    } else {
+        anyhow::bail!("--centre-weight {p}: expected a power of 0 or more (0: the plain mean)")
+    }
 }
 
 /// `--isolation`, `--off-surface`: a factor above 1, or `off`.

@@ -342,6 +342,10 @@ pub struct BenchOptions {
     /// Our dense networks: patches per point.
     #[arg(long, default_value_t = 4.0)]
     pub coverage: f64,
+    /// Our dense denoiser: weight of a patch's predictions by distance from its centre, as `clean
+    /// --centre-weight`.
+    #[arg(long, default_value_t = pointclean_pipeline::CENTRE_WEIGHT)]
+    pub centre_weight: f64,
     /// Score the outlier sets on this many random points each (every method on the same points) and leave out
     /// denoising: a spot check for networks too slow to run whole shapes, such as the `paper` preset. The model
     /// directory then needs no denoiser.
@@ -453,6 +457,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         let mut settings = pointclean_pipeline::Settings::new(0.05);
         crate::clean::set_iterations(&mut settings, &o.iterations, 1.0)?;
         settings.coverage = o.coverage;
+        settings.centre_weight = crate::clean::check_centre_weight(o.centre_weight)?;
         settings.threads = o.threads;
         o.tests.apply(&mut settings)?;
         crate::clean::set_noise_free(&mut settings, o.noise_free.as_deref())?;
@@ -462,6 +467,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         let default = o.model == "default"
             && o.iterations == "auto"
             && o.coverage == 4.0
+            && o.centre_weight == pointclean_pipeline::CENTRE_WEIGHT
             && o.tests.is_default()
             && o.noise_free.is_none()
             && !o.no_jet;
@@ -470,10 +476,11 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
                 "pointcleannet".into()
             } else {
                 format!(
-                    "pointcleannet ({}, {} it, coverage {}, isolation {}, off-surface {}, spacing {}{}{})",
+                    "pointcleannet ({}, {} it, coverage {}, centre weight {}, isolation {}, off-surface {}, spacing {}{}{})",
                     o.model,
                     o.iterations,
                     o.coverage,
+                    o.centre_weight,
                     settings.isolation.map_or("off".into(), |f| f.to_string()),
                     settings.off_surface.map_or("off".into(), |f| f.to_string()),
                     settings

@@ -74,6 +74,10 @@ pub struct PassesOptions {
     /// Threads.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// Weight a denoiser patch's predictions by their distance from its centre: `(1 − 0.99·ρ²)^P` (0: the plain
+    /// mean over the patches holding a point).
+    #[arg(long, default_value_t = pointclean_pipeline::CENTRE_WEIGHT)]
+    pub centre_weight: f64,
     /// CSV of every measurement.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -125,6 +129,7 @@ fn parse_knot(v: &str) -> Result<Knot> {
 }
 
 pub fn run(o: &PassesOptions) -> Result<()> {
+    crate::clean::check_centre_weight(o.centre_weight)?;
     let knots = o.knots.iter().map(|k| parse_knot(k)).collect::<Result<Vec<Knot>>>()?;
     if knots.windows(2).any(|w| w[1].noise < w[0].noise) {
         bail!("--knots: σ̂/r must increase from knot to knot");
@@ -251,6 +256,7 @@ pub fn run(o: &PassesOptions) -> Result<()> {
             let defaults = || {
                 let mut s = Settings::new(o.radius);
                 s.threads = o.threads;
+                s.centre_weight = o.centre_weight;
                 s
             };
             for &(p, step, scale) in &grid {

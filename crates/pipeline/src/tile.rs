@@ -8,7 +8,8 @@
 //! makes tiles exact without an ever-growing halo (points move between passes), and it saves every later pass its
 //! neighbour searches; displacements are small against r, so the members are the ones a fresh search would find.
 //!
-//! With the `dense` head a point's prediction is the mean over the patches that contain it, whose centres are a
+//! With the `dense` head a point's prediction is the mean over the patches that contain it (the denoiser's
+//! weighted towards the patches it lies near the centre of, [`Settings::centre_weight`]), whose centres are a
 //! reproducible random subset of the points (about `coverage` patches per point; a point that no patch drew gets
 //! its own): it reads points within 2r. The `centre` head reads r. The outlier stage's isolation and off-surface
 //! tests run among the points the network kept and read r, so they add r to the outlier reach. Per pass the
@@ -54,6 +55,10 @@ pub struct Settings {
     pub coverage: f64,
     /// Dense head: the expected number of patches covering a point in the outlier pass.
     pub outlier_coverage: f64,
+    /// Dense denoiser: a point's displacement is the mean over the patches holding it weighted by
+    /// `(1 − 0.99·ρ²)^centre_weight`, ρ its distance from the patch's centre over the patch radius (a prediction
+    /// near a patch's rim sees its surroundings from one side); 0: the plain mean. Default [`CENTRE_WEIGHT`].
+    pub centre_weight: f64,
     /// The outlier pass's patch radius, as a fraction of `radius` (its patches can see finer detail than the
     /// denoiser's: an outlier a few spacings off the surface stands out in a small ball, `docs/MODELS.md`);
     /// `None`: the fraction the outlier network was trained at ([`Network::patch_scale`]).
@@ -83,7 +88,7 @@ pub struct Settings {
 
 impl Settings {
     /// The defaults at `radius` (`docs/MODELS.md`): PointCleanNet's outlier threshold 0.5, with 16 patches per
-    /// point for the outlier pass and 4 per denoising pass, the noise-adaptive
+    /// point for the outlier pass and 4 per denoising pass (their predictions weighted by [`CENTRE_WEIGHT`]), the noise-adaptive
     /// [`PassSchedule::calibrated`] passes (at most [`PassSchedule::max`]), PointCleanNet's inflation k = 100.
     pub fn new(radius: f64) -> Settings {
         let schedule = PassSchedule::calibrated();
@@ -94,6 +99,7 @@ impl Settings {
             threshold: 0.5,
             coverage: 4.0,
             outlier_coverage: 16.0,
+            centre_weight: CENTRE_WEIGHT,
             outlier_radius: None,
             isolation: Some(ISOLATION_FACTOR),
             off_surface: Some(SURFACE_FACTOR),
@@ -1349,6 +1355,10 @@ pub const ISOLATION_K: usize = 4;
 /// Points around a point whose isolation distances give the typical one (their median).
 pub const ISOLATION_REFERENCE: usize = 32;
 
+/// The default [`Settings::centre_weight`]: a dense denoiser prediction weighs `1 − 0.99·ρ²` in a point's mean
+/// (`docs/MODELS.md`, Session 16).
+pub const CENTRE_WEIGHT: f64 = 1.0;
+
 /// The default [`Settings::isolation`] factor (`docs/MODELS.md`).
 pub const ISOLATION_FACTOR: f64 = 3.0;
 
@@ -1529,6 +1539,22 @@ fn scale_weights(scales: &[f64], scale: f64) -> (usize, f64) {
     (last, 1.0)
 }
 
+/// The weight of a dense prediction at `q` (patch coordinates: offset from the centre over the patch radius) in
+/// a point's mean over its patches: `(1 − 0.99·ρ²)^power`, ρ = |q| capped at 1 (a member's current position can
+/// have drifted past the ball its membership was drawn in); exactly 1 for `power` 0, 0.01^power at the rim.
+fn centre_weight(q: &[f32], power: f64) -> f64 {
+    if power == 0.0 {
+        return 1.0;
+    }
+    let rho2 = q.iter().map(|&x| f64::from(x) * f64::from(x)).sum::<f64>().min(1.0);
+    let w = 1.0 - 0.99 * rho2;
+    if power == 1.0 {
+        w
+    } else {
+        w.powf(power)
+    }
+}
+
 /// Is the point with original index `original` a patch centre of `pass` (probability `fraction`)?
 fn is_center(seed: u64, pass: u64, original: u64, fraction: f64) -> bool {
     let mut rng =
@@ -1569,12 +1595,16 @@ fn predict(
         v
     };
     let mut sum = vec![0f64; n * outs];
-    let mut count = vec![0u32; n];
+    let mut count = vec![0f64; n];
     let mut batch = PatchBatch::default();
+    let power = match net.stage() {
+        pointclean_model::Stage::Denoise => s.centre_weight,
+        pointclean_model::Stage::Outliers => 0.0,
+    };
     let run = |centers: &[u32],
                own: bool,
                sum: &mut [f64],
-               count: &mut [u32],
+               count: &mut [f64],
                stats: &mut TileStats,
                batch: &mut PatchBatch|
      -> Result<()> {
@@ -1647,7 +1677,7 @@ fn predict(
                     for k in 0..outs {
                         sum[ci * outs + k] += v[k] as f64;
                     }
-                    count[ci] += 1;
+                    count[ci] += 1.0;
                     continue;
                 }
                 for row in 0..np {
@@ -1656,11 +1686,12 @@ fn predict(
                         continue;
                     }
                     let v = &y[(p * rows + row) * outs..(p * rows + row + 1) * outs];
+                    let w = centre_weight(&batch.xyz[(p * np + row) * 3..(p * np + row + 1) * 3], power);
                     let mi = m as usize;
                     for k in 0..outs {
-                        sum[mi * outs + k] += v[k] as f64;
+                        sum[mi * outs + k] += w * v[k] as f64;
                     }
-                    count[mi] += 1;
+                    count[mi] += w;
                 }
             }
         }
@@ -1687,7 +1718,7 @@ fn predict(
             run(&centers, false, &mut sum, &mut count, stats, &mut batch)?;
             let lonely = by_original(
                 (0..n as u32)
-                    .filter(|&i| need[i as usize] && count[i as usize] == 0)
+                    .filter(|&i| need[i as usize] && count[i as usize] == 0.0)
                     .collect(),
             );
             run(&lonely, true, &mut sum, &mut count, stats, &mut batch)?;
@@ -1696,13 +1727,39 @@ fn predict(
     let mut out = vec![f32::NAN; n * outs];
     for i in 0..n {
         if need[i] {
-            if count[i] == 0 {
+            if count[i] == 0.0 {
                 return Err(Error::Internal(format!("point {} got no prediction", original[i])));
             }
             for k in 0..outs {
-                out[i * outs + k] = (sum[i * outs + k] / count[i] as f64) as f32;
+                out[i * outs + k] = (sum[i * outs + k] / count[i]) as f32;
             }
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::centre_weight;
+
+    #[test]
+    fn centre_weights_fall_from_the_centre_to_the_rim_and_power_0_is_the_plain_mean() {
+        for q in [[0.0f32, 0.0, 0.0], [0.3, -0.2, 0.1], [1.0, 0.0, 0.0], [0.9, 0.9, 0.9]] {
+            assert_eq!(centre_weight(&q, 0.0), 1.0, "{q:?}");
+        }
+        assert_eq!(centre_weight(&[0.0, 0.0, 0.0], 1.0), 1.0);
+        assert!((centre_weight(&[0.0, 0.6, 0.8], 1.0) - 0.01).abs() < 1e-6, "the rim");
+        assert!((centre_weight(&[0.5, 0.0, 0.0], 2.0) - (1.0 - 0.99 * 0.25f64).powi(2)).abs() < 1e-12);
+        // Past the rim (a member that drifted out of its ball): the rim's weight, never 0 or negative.
+        assert_eq!(
+            centre_weight(&[2.0, 0.0, 0.0], 1.0),
+            centre_weight(&[1.0, 0.0, 0.0], 1.0)
+        );
+        let mut last = f64::INFINITY;
+        for i in 0..=20 {
+            let w = centre_weight(&[i as f32 / 20.0, 0.0, 0.0], 1.0);
+            assert!(w > 0.0 && w < last, "{i}: {w}");
+            last = w;
+        }
+    }
 }

@@ -1,11 +1,11 @@
 //! The noise-adaptive pass schedule: the estimate follows the noise, clean input is left exactly where it is (and
-//! costs no denoiser work), noisy input moves, the local jet blends in where the schedule asks, and
-//! `--iterations` values parse.
+//! costs no denoiser work), noisy input moves, the local jet blends in where the schedule asks, the denoiser's
+//! predictions weigh towards patch centres, and `--iterations` values parse.
 
 use pointclean_model::{Config, Head, Stage};
 use pointclean_pipeline::{
     clean_cloud, noise_estimate, outlier_scores_at, Knot, Network, Networks, NoiseEstimate, PassSchedule, Settings,
-    SparseJet,
+    SparseJet, CENTRE_WEIGHT,
 };
 use pointclean_spatial::SplitMix64;
 
@@ -264,6 +264,29 @@ fn the_denoisers_patches_follow_the_scale() {
         differ > noisy.len() * 9 / 10,
         "{differ} differ: smaller patches, other displacements"
     );
+}
+
+#[test]
+fn the_denoisers_predictions_are_weighted_towards_patch_centres_by_default() {
+    let net = untrained_denoiser();
+    let networks = denoise_only(&net);
+    let noisy = plane(0.1 * RADIUS, 4);
+    let run = |power: Option<f64>| {
+        let mut s = Settings::new(RADIUS);
+        s.set_passes("2", 1.0).unwrap();
+        if let Some(p) = power {
+            s.centre_weight = p;
+        }
+        clean_cloud(&noisy, &networks, &s).unwrap().0.xyz
+    };
+    const { assert!(CENTRE_WEIGHT > 0.0) };
+    let (default, weighted, flat) = (run(None), run(Some(CENTRE_WEIGHT)), run(Some(0.0)));
+    assert_eq!(default, weighted, "the default weighs by CENTRE_WEIGHT");
+    for (p, other) in [(0.0, &weighted), (3.0, &run(Some(3.0)))] {
+        let against = if p == 0.0 { &flat } else { &weighted };
+        let differ = against.iter().zip(other).filter(|(a, b)| a != b).count();
+        assert!(differ > noisy.len() * 9 / 10, "power {p}: {differ} differ");
+    }
 }
 
 #[test]

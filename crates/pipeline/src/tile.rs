@@ -88,8 +88,9 @@ pub struct Settings {
 
 impl Settings {
     /// The defaults at `radius` (`docs/MODELS.md`): PointCleanNet's outlier threshold 0.5, with 16 patches per
-    /// point for the outlier pass and 4 per denoising pass (their predictions weighted by [`CENTRE_WEIGHT`]), the noise-adaptive
-    /// [`PassSchedule::calibrated`] passes (at most [`PassSchedule::max`]), PointCleanNet's inflation k = 100.
+    /// point for the outlier pass and 4 per denoising pass (their predictions weighted by [`CENTRE_WEIGHT`]), the
+    /// noise-adaptive [`PassSchedule::calibrated`] passes (at most [`PassSchedule::max`]), PointCleanNet's
+    /// inflation k = 100.
     pub fn new(radius: f64) -> Settings {
         let schedule = PassSchedule::calibrated();
         Settings {

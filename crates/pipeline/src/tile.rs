@@ -1595,17 +1595,19 @@ fn predict(
         v.sort_unstable_by_key(|&i| original[i as usize]);
         v
     };
+    // Per point: the weighted sum of its predictions and the sum of their weights.
     let mut sum = vec![0f64; n * outs];
-    let mut count = vec![0f64; n];
+    let mut weight = vec![0f64; n];
     let mut batch = PatchBatch::default();
-    let power = match net.stage() {
-        pointclean_model::Stage::Denoise => s.centre_weight,
-        pointclean_model::Stage::Outliers => 0.0,
+    // Dense heads: patches per point, and the power of the centre weight (the denoiser's alone).
+    let (coverage, power) = match net.stage() {
+        pointclean_model::Stage::Outliers => (s.outlier_coverage, 0.0),
+        pointclean_model::Stage::Denoise => (s.coverage, s.centre_weight),
     };
     let run = |centers: &[u32],
                own: bool,
                sum: &mut [f64],
-               count: &mut [f64],
+               weight: &mut [f64],
                stats: &mut TileStats,
                batch: &mut PatchBatch|
      -> Result<()> {
@@ -1678,7 +1680,7 @@ fn predict(
                     for k in 0..outs {
                         sum[ci * outs + k] += v[k] as f64;
                     }
-                    count[ci] += 1.0;
+                    weight[ci] += 1.0;
                     continue;
                 }
                 for row in 0..np {
@@ -1692,7 +1694,7 @@ fn predict(
                     for k in 0..outs {
                         sum[mi * outs + k] += w * v[k] as f64;
                     }
-                    count[mi] += w;
+                    weight[mi] += w;
                 }
             }
         }
@@ -1701,13 +1703,9 @@ fn predict(
     match config.head {
         Head::Center => {
             let centers = by_original((0..n as u32).filter(|&i| need[i as usize]).collect());
-            run(&centers, false, &mut sum, &mut count, stats, &mut batch)?;
+            run(&centers, false, &mut sum, &mut weight, stats, &mut batch)?;
         }
         Head::Dense => {
-            let coverage = match net.stage() {
-                pointclean_model::Stage::Outliers => s.outlier_coverage,
-                pointclean_model::Stage::Denoise => s.coverage,
-            };
             let fraction = (coverage / np as f64).min(1.0);
             let centers = by_original(
                 (0..n as u32)
@@ -1716,23 +1714,23 @@ fn predict(
                     })
                     .collect(),
             );
-            run(&centers, false, &mut sum, &mut count, stats, &mut batch)?;
+            run(&centers, false, &mut sum, &mut weight, stats, &mut batch)?;
             let lonely = by_original(
                 (0..n as u32)
-                    .filter(|&i| need[i as usize] && count[i as usize] == 0.0)
+                    .filter(|&i| need[i as usize] && weight[i as usize] == 0.0)
                     .collect(),
             );
-            run(&lonely, true, &mut sum, &mut count, stats, &mut batch)?;
+            run(&lonely, true, &mut sum, &mut weight, stats, &mut batch)?;
         }
     }
     let mut out = vec![f32::NAN; n * outs];
     for i in 0..n {
         if need[i] {
-            if count[i] == 0.0 {
+            if weight[i] == 0.0 {
                 return Err(Error::Internal(format!("point {} got no prediction", original[i])));
             }
             for k in 0..outs {
-                out[i * outs + k] = (sum[i * outs + k] / count[i]) as f32;
+                out[i * outs + k] = (sum[i * outs + k] / weight[i]) as f32;
             }
         }
     }

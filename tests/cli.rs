@@ -455,6 +455,34 @@ fn train_writes_a_loadable_model_and_refuses_test_shapes() {
     std::fs::write(&cfg, serde_json::to_string(&bad).unwrap()).unwrap();
     let o = run(&["train", cfg.to_str().unwrap()]);
     assert_one_line_error(&o, "dragon100k.xyz: one of the paper's test shapes");
+    // The Chamfer loss scores a dense head's predictions as a set: refused for the centre head, trained for the dense.
+    let mut chamfer = config.clone();
+    chamfer["options"]["denoise_loss"] = serde_json::json!("chamfer");
+    chamfer["options"]["epochs"] = serde_json::json!(1);
+    chamfer["out"] = serde_json::json!(tmp.path().join("run-chamfer"));
+    std::fs::write(&cfg, serde_json::to_string(&chamfer).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert_one_line_error(&o, "it needs a dense denoiser");
+    chamfer["head"] = serde_json::json!("dense");
+    // Relief on the clean shapes (here beside the Chamfer loss): waves steep enough to fold space are refused.
+    chamfer["relief"] =
+        serde_json::json!({"share": 0.5, "wavelengths": [0.02, 0.05], "amplitude": [0.1, 0.2], "waves": 1});
+    std::fs::write(&cfg, serde_json::to_string(&chamfer).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert_one_line_error(&o, "stay below 1");
+    chamfer["relief"]["amplitude"] = serde_json::json!([0.01, 0.05]);
+    std::fs::write(&cfg, serde_json::to_string(&chamfer).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("run-chamfer/model.json")).unwrap()).unwrap();
+    assert_eq!(model["training"]["options"]["denoise_loss"], "chamfer", "{model}");
+    let data = model["training"]["data"].as_array().unwrap();
+    assert!(
+        data.iter()
+            .any(|d| d.as_str().unwrap().starts_with("relief: share 0.5")),
+        "{data:?}"
+    );
     // Real scans train the outlier stage beside the shapes, at their own density's radius; not the denoiser.
     let sample = repo().join("tests/data/sample_scan.laz");
     let mut scans = config.clone();

@@ -68,6 +68,10 @@ struct TrainConfig {
     /// radius); recorded in the model, and `clean` cuts the outlier pass's patches at the same fraction.
     #[serde(default = "one_f64")]
     patch_scale: f64,
+    /// Denoising stage: corrugate a share of the (epoch, shape) examples' clean shapes with shear waves before the
+    /// noise ([`corrupt::ripple`]), so that the denoiser sees relief the smooth training shapes lack.
+    #[serde(default)]
+    relief: Option<Relief>,
     /// BatchNorm momentum of the running statistics, overriding the preset's (the reference's 0.01 lags far behind
     /// the weights in a short run; inference uses those statistics).
     #[serde(default)]
@@ -165,6 +169,58 @@ fn load(path: &Path, mesh_points: usize, max_points: Option<usize>, seed: u64) -
     Ok(pts)
 }
 
+/// Relief added to clean training shapes ([`TrainConfig::relief`]).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Relief {
+    /// Share of the examples corrugated (0–1).
+    share: f64,
+    /// Wave lengths, fractions of the (unit) diagonal, drawn log-uniformly between the two.
+    wavelengths: [f64; 2],
+    /// Amplitudes, fractions of the wave length, drawn uniformly between the two.
+    amplitude: [f64; 2],
+    /// Waves per corrugated example.
+    waves: usize,
+}
+
+impl Relief {
+    /// Refuses values that are not a relief: a share outside 0–1, non-positive wave lengths, negative
+    /// amplitudes, or waves whose slopes (2π × amplitude / wave length) sum to 1 or more, which could fold space
+    /// between them (one shear wave alone cannot).
+    fn check(&self, path: &Path) -> Result<()> {
+        let finite = [
+            self.share,
+            self.wavelengths[0],
+            self.wavelengths[1],
+            self.amplitude[0],
+            self.amplitude[1],
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        let slope = std::f64::consts::TAU * self.amplitude[0].max(self.amplitude[1]) * self.waves as f64;
+        if !finite
+            || !(0.0..=1.0).contains(&self.share)
+            || self.wavelengths.iter().any(|&w| w <= 0.0)
+            || self.amplitude.iter().any(|&a| a < 0.0)
+            || slope >= 1.0
+        {
+            bail!(
+                "{}: relief needs a share in 0–1, positive wave lengths and amplitudes whose slopes (2π × amplitude × \
+                 waves = {slope:.2}) stay below 1",
+                path.display()
+            );
+        }
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "relief: share {}, wave lengths {}–{}, amplitude {}–{} of the wave length, {} shear waves",
+            self.share, self.wavelengths[0], self.wavelengths[1], self.amplitude[0], self.amplitude[1], self.waves
+        )
+    }
+}
+
 /// The random draws of example `i` in `epoch`.
 fn example_rng(seed: u64, epoch: usize, i: usize) -> SplitMix64 {
     SplitMix64::new(seed ^ ((epoch as u64) << 24) ^ (i as u64).wrapping_mul(0x2545_F491))
@@ -189,6 +245,7 @@ struct Generated {
     fractions: Vec<f64>,
     uniform: bool,
     radius: f64,
+    relief: Option<Relief>,
     seed: u64,
 }
 
@@ -199,7 +256,18 @@ impl ExampleSource for Generated {
 
     fn example(&self, epoch: usize, i: usize) -> Example {
         let mut r = example_rng(self.seed, epoch, i);
-        let clean = &self.shapes[i];
+        let mut clean = std::borrow::Cow::Borrowed(&self.shapes[i]);
+        // The relief's own draws, so that a configuration without it draws what it always did.
+        if let Some(relief) = self.relief {
+            let mut rr = example_rng(self.seed ^ 0x005E_11EF, epoch, i);
+            if rr.uniform() < relief.share {
+                let waves: Vec<_> = (0..relief.waves)
+                    .map(|_| corrupt::ShearWave::draw(&mut rr, relief.wavelengths, relief.amplitude))
+                    .collect();
+                corrupt::ripple(clean.to_mut(), &waves);
+            }
+        }
+        let clean: &Vec<[f64; 3]> = &clean;
         let level = self.levels[r.below(self.levels.len() as u64) as usize];
         let sigma = corrupt::noise_sigma(level, 1.0);
         let mut noisy = clean.clone();
@@ -400,6 +468,23 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
              centre; use \"denoise_loss\": \"nearest_clean\" (L_b) for dense networks"
         );
     }
+    if opts.denoise_loss == pointclean_model::train::DenoiseLoss::Chamfer
+        && (config.stage != Stage::Denoise || config.head != Head::Dense)
+    {
+        bail!(
+            "{}: \"denoise_loss\": \"chamfer\" scores a patch's predictions as a set: it needs a dense denoiser",
+            config_path.display()
+        );
+    }
+    if let Some(relief) = &tc.relief {
+        relief.check(config_path)?;
+        if tc.stage != Stage::Denoise {
+            bail!("{}: relief goes with the denoising stage", config_path.display());
+        }
+        if !tc.pairs.is_empty() {
+            bail!("{}: relief corrugates shapes, not pairs", config_path.display());
+        }
+    }
     let shapes = expand(&tc.shapes)?;
     let validation = expand(&tc.validation)?;
     let scans = expand(&tc.scans)?;
@@ -439,13 +524,15 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
             .flat_map(|_| v.iter().cloned())
             .collect())
     };
-    let gen = |shapes: Vec<Vec<[f64; 3]>>, salt: u64| Generated {
+    // The relief goes on the training shapes only: validation scores the shapes as they are.
+    let gen = |shapes: Vec<Vec<[f64; 3]>>, salt: u64, relief: Option<Relief>| Generated {
         shapes,
         stage: tc.stage,
         levels: tc.noise_levels.clone(),
         fractions: tc.outlier_fractions.clone(),
         uniform: tc.uniform_outliers,
         radius: tc.radius * tc.patch_scale,
+        relief,
         seed: options.seed ^ salt,
     };
     let (training, val): (Box<dyn ExampleSource>, Box<dyn ExampleSource>) = if !tc.pairs.is_empty() {
@@ -467,7 +554,7 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
         }
         (
             Box::new(Pairs { examples: ex }),
-            Box::new(gen(validation_set()?, 0xBEEF)),
+            Box::new(gen(validation_set()?, 0xBEEF, None)),
         )
     } else {
         if shapes.is_empty() {
@@ -479,7 +566,7 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
             validation.len(),
             tc.validation_draws.max(1)
         );
-        let generated: Box<dyn ExampleSource> = Box::new(gen(load_all(&shapes)?, 0));
+        let generated: Box<dyn ExampleSource> = Box::new(gen(load_all(&shapes)?, 0, tc.relief));
         let training: Box<dyn ExampleSource> = if scans.is_empty() {
             generated
         } else {
@@ -508,7 +595,7 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
                 }),
             ))
         };
-        (training, Box::new(gen(validation_set()?, 0xBEEF)))
+        (training, Box::new(gen(validation_set()?, 0xBEEF, None)))
     };
     let info = TrainingInfo {
         data: shapes
@@ -516,6 +603,7 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
             .map(|p| p.display().to_string())
             .chain(tc.pairs.iter().map(|p| p.noisy.display().to_string()))
             .chain(scans.iter().map(|p| format!("scan:{}", p.display())))
+            .chain(tc.relief.map(|r| r.describe()))
             .collect(),
         validation: validation.iter().map(|p| p.display().to_string()).collect(),
         radius: format!("relative:{}", tc.radius),

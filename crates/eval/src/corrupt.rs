@@ -121,6 +121,72 @@ pub fn add_directional_noise(points: &mut [[f64; 3]], direction: [f64; 3], along
     }
 }
 
+/// A shear wave through space: every point moves by `amplitude · sin(k·x + phase)` along `direction`, which is
+/// perpendicular to the wave vector `k` (so the map preserves volume and cannot fold space, whatever the
+/// amplitude). A surface facing `direction` gains relief of that amplitude at the wave's length; one parallel to it
+/// only slides within itself.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShearWave {
+    /// Unit displacement direction, perpendicular to `k`.
+    pub direction: [f64; 3],
+    /// Wave vector (2π / wavelength in magnitude).
+    pub k: [f64; 3],
+    /// Peak displacement.
+    pub amplitude: f64,
+    /// Phase (radians).
+    pub phase: f64,
+}
+
+impl ShearWave {
+    /// A wave of random orientation and phase, its wavelength log-uniform in `wavelengths` and its amplitude a
+    /// uniform fraction in `amplitude` of the wavelength.
+    pub fn draw(rng: &mut SplitMix64, wavelengths: [f64; 2], amplitude: [f64; 2]) -> ShearWave {
+        let mut n = Normal::new(rng.next_u64());
+        let mut unit = || loop {
+            let v = [n.sample(), n.sample(), n.sample()];
+            let l = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if l > 1e-9 {
+                return v.map(|x| x / l);
+            }
+        };
+        let dir_k = unit();
+        // The displacement direction: a random unit vector made perpendicular to the wave vector.
+        let direction = loop {
+            let v = unit();
+            let dot = v.iter().zip(&dir_k).map(|(a, b)| a * b).sum::<f64>();
+            let w = [0, 1, 2].map(|i| v[i] - dot * dir_k[i]);
+            let l = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if l > 1e-3 {
+                break w.map(|x| x / l);
+            }
+        };
+        let (lo, hi) = (wavelengths[0].min(wavelengths[1]), wavelengths[0].max(wavelengths[1]));
+        let wavelength = lo * (hi / lo).powf(rng.uniform());
+        let fraction = amplitude[0] + (amplitude[1] - amplitude[0]) * rng.uniform();
+        let k = dir_k.map(|x| x * std::f64::consts::TAU / wavelength);
+        ShearWave {
+            direction,
+            k,
+            amplitude: fraction * wavelength,
+            phase: std::f64::consts::TAU * rng.uniform(),
+        }
+    }
+}
+
+/// Corrugates a clean shape with `waves` ([`ShearWave`]): relief at the waves' lengths on the surfaces they
+/// face, for training a denoiser on detail that smooth shapes lack.
+pub fn ripple(points: &mut [[f64; 3]], waves: &[ShearWave]) {
+    for p in points {
+        let x = *p;
+        for w in waves {
+            let s = w.amplitude * (w.k.iter().zip(&x).map(|(k, v)| k * v).sum::<f64>() + w.phase).sin();
+            for i in 0..3 {
+                p[i] += s * w.direction[i];
+            }
+        }
+    }
+}
+
 /// How outliers are placed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum OutlierKind {

@@ -4,8 +4,8 @@ use pointclean_eval::baselines::{
     bilateral_smooth, jet_smooth, radius_outliers, statistical_outliers, BilateralOptions,
 };
 use pointclean_eval::corrupt::{
-    add_directional_noise, add_gaussian_noise, noise_sigma, replace_with_outliers, sample_mesh, Normalisation,
-    OutlierKind,
+    add_directional_noise, add_gaussian_noise, noise_sigma, replace_with_outliers, ripple, sample_mesh, Normalisation,
+    OutlierKind, ShearWave,
 };
 use pointclean_eval::metrics::{closest_on_triangle, cloud_distances, outlier_scores, point_to_mesh};
 use pointclean_io::Mesh;
@@ -181,6 +181,45 @@ fn corruption_statistics_match_their_parameters() {
     add_directional_noise(&mut pts, [0.0, 0.0, 2.0], 0.02, 0.005, 3);
     let sd = |k: usize| (pts.iter().map(|p| p[k] * p[k]).sum::<f64>() / pts.len() as f64).sqrt();
     assert!((sd(2) - 0.02).abs() < 0.0005 && (sd(0) - 0.005).abs() < 0.0002 && (sd(1) - 0.005).abs() < 0.0002);
+}
+
+#[test]
+fn ripples_are_shear_waves_of_the_drawn_length_and_amplitude() {
+    // A wave across the plane z = 0, displacing along z: the plane becomes z = a·sin(kx + φ), exactly.
+    let wave = ShearWave {
+        direction: [0.0, 0.0, 1.0],
+        k: [std::f64::consts::TAU / 0.04, 0.0, 0.0],
+        amplitude: 0.003,
+        phase: 0.5,
+    };
+    let mut plane: Vec<[f64; 3]> = (0..400)
+        .map(|i| [i as f64 * 0.001, (i % 7) as f64 * 0.01, 0.0])
+        .collect();
+    let before = plane.clone();
+    ripple(&mut plane, &[wave]);
+    for (p, q) in plane.iter().zip(&before) {
+        let want = 0.003 * (q[0] * std::f64::consts::TAU / 0.04 + 0.5).sin();
+        assert!(
+            (p[2] - want).abs() < 1e-12 && p[0] == q[0] && p[1] == q[1],
+            "{p:?} from {q:?}"
+        );
+    }
+    // Drawn waves: displacement perpendicular to the wave vector, length and amplitude within their ranges.
+    let mut rng = SplitMix64::new(11);
+    for _ in 0..200 {
+        let w = ShearWave::draw(&mut rng, [0.015, 0.06], [0.02, 0.08]);
+        let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let dot: f64 = w.k.iter().zip(&w.direction).map(|(a, b)| a * b).sum();
+        let length = std::f64::consts::TAU / norm(w.k);
+        assert!(
+            (norm(w.direction) - 1.0).abs() < 1e-12 && dot.abs() < 1e-9 * norm(w.k),
+            "{w:?}"
+        );
+        assert!((0.015..=0.06).contains(&length), "{length}");
+        let fraction = w.amplitude / length;
+        assert!((0.02 - 1e-12..=0.08 + 1e-12).contains(&fraction), "{fraction}");
+        assert!((0.0..std::f64::consts::TAU).contains(&w.phase));
+    }
 }
 
 #[test]

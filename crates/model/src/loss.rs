@@ -66,3 +66,22 @@ pub fn squared_distance(prediction: &Tensor, target: &Tensor, mask: Option<&Tens
         None => d2.mean_all(),
     }
 }
+
+/// The Chamfer loss of a dense head: `mean_i min_j ‖p̃_i − t_j‖² + mean_j min_i ‖t_j − p̃_i‖²` over each patch's
+/// real rows (`mask`, `[B, N]`), where `t_j` are the rows' L_b targets (`[B, N, 3]`: the clean point nearest each
+/// noisy point). Unlike L_b it scores the predictions as a set: a network that cannot tell which noisy point lies on
+/// a ridge and which in the valley beside it is rewarded for putting some on each rather than all on their mean,
+/// and the second term scores the clean surface the predictions leave uncovered, which the metric counts.
+pub fn chamfer(prediction: &Tensor, targets: &Tensor, mask: &Tensor) -> Result<Tensor> {
+    // d2[b, i, j] = ‖p̃_i − t_j‖²
+    let d2 = prediction
+        .unsqueeze(2)?
+        .broadcast_sub(&targets.unsqueeze(1)?)?
+        .sqr()?
+        .sum(D::Minus1)?;
+    let far = ((mask.ones_like()? - mask)? * FAR)?; // [B, N]
+    let to_target = d2.broadcast_add(&far.unsqueeze(1)?)?.min(D::Minus1)?; // [B, N] over i
+    let to_prediction = d2.broadcast_add(&far.unsqueeze(2)?)?.min(1)?; // [B, N] over j
+    let total = mask.sum_all()?.to_scalar::<f32>()?.max(1.0) as f64;
+    (to_target.mul(mask)?.sum_all()? + to_prediction.mul(mask)?.sum_all()?)? / total
+}

@@ -69,6 +69,9 @@ pub enum DenoiseLoss {
     NearestFarthest,
     /// L_b, squared distance to the clean point nearest the noisy point.
     NearestClean,
+    /// Dense head only: the Chamfer distance between a patch's predictions and their L_b targets as sets
+    /// ([`crate::loss::chamfer`]), plus `chamfer_anchor` × L_b.
+    Chamfer,
 }
 
 /// The outlier loss.
@@ -100,6 +103,10 @@ pub struct TrainOptions {
     pub outlier_loss: OutlierLoss,
     /// α of L_a.
     pub alpha: f64,
+    /// The weight of L_b beside the Chamfer loss ([`DenoiseLoss::Chamfer`]), which ties each prediction to its own
+    /// point.
+    #[serde(default = "chamfer_anchor")]
+    pub chamfer_anchor: f64,
     /// Seed of the weights, the patch centres and the subsampling.
     pub seed: u64,
     /// Stop when the validation loss has not improved for this many epochs.
@@ -119,6 +126,10 @@ fn yes() -> bool {
     true
 }
 
+fn chamfer_anchor() -> f64 {
+    0.1
+}
+
 impl Default for TrainOptions {
     fn default() -> Self {
         TrainOptions {
@@ -132,6 +143,7 @@ impl Default for TrainOptions {
             denoise_loss: DenoiseLoss::NearestFarthest,
             outlier_loss: OutlierLoss::L1,
             alpha: 0.99,
+            chamfer_anchor: chamfer_anchor(),
             seed: 1,
             early_stop: None,
             threads: 2,
@@ -325,7 +337,7 @@ fn patch_records(config: &Config, options: &TrainOptions, ex: &Example, seed: u6
                                 .collect()
                         }
                         // Target of each predicted point: its nearest clean point, in the patch frame.
-                        DenoiseLoss::NearestClean => {
+                        DenoiseLoss::NearestClean | DenoiseLoss::Chamfer => {
                             let rows: Vec<u32> = match config.head {
                                 Head::Center => vec![pb.centers[p]],
                                 Head::Dense => members.to_vec(),
@@ -447,9 +459,13 @@ fn batch_loss(net: &PcpNet, batch: &Batch, options: &TrainOptions, train: bool) 
             } else {
                 None
             };
-            match &batch.target_mask {
-                Some(tm) => loss::nearest_farthest(&pos, &batch.targets, tm, pm, options.alpha),
-                None => loss::squared_distance(&pos, &batch.targets, pm),
+            match (&batch.target_mask, pm) {
+                (Some(tm), _) => loss::nearest_farthest(&pos, &batch.targets, tm, pm, options.alpha),
+                (None, Some(m)) if options.denoise_loss == DenoiseLoss::Chamfer => {
+                    let set = loss::chamfer(&pos, &batch.targets, m)?;
+                    set + (loss::squared_distance(&pos, &batch.targets, pm)? * options.chamfer_anchor)?
+                }
+                (None, _) => loss::squared_distance(&pos, &batch.targets, pm),
             }
         }
     }

@@ -197,6 +197,57 @@ fn losses_follow_the_paper() {
     assert!((b.to_scalar::<f32>().unwrap() - 9.0).abs() < 1e-6);
 }
 
+#[test]
+fn the_chamfer_loss_scores_predictions_as_a_set() {
+    let dev = Device::Cpu;
+    // Two real rows and a padding row (far away; it must count neither as a prediction nor as a target). Targets
+    // on a ridge and in the valley beside it.
+    let targets = Tensor::new(&[[[0f32, 0., 1.], [0., 0., -1.], [0., 0., 0.]]], &dev).unwrap();
+    let mask = Tensor::new(&[[1f32, 1., 0.]], &dev).unwrap();
+    let value = |p: &[[f32; 3]; 3]| {
+        let p = Tensor::new(&[*p], &dev).unwrap();
+        loss::chamfer(&p, &targets, &mask).unwrap().to_scalar::<f32>().unwrap()
+    };
+    // Both at the mean: each is 1 from its nearest target, each target 1 from its nearest prediction.
+    let mean = [[0f32, 0., 0.], [0., 0., 0.], [5., 5., 5.]];
+    assert!((value(&mean) - 2.0).abs() < 1e-6, "{}", value(&mean));
+    // Spread over both, in the wrong order: L_b would be 4 per row, the set is exact.
+    let swapped = [[0f32, 0., -1.], [0., 0., 1.], [5., 5., 5.]];
+    assert!(value(&swapped).abs() < 1e-6, "{}", value(&swapped));
+    let l_b = loss::squared_distance(&Tensor::new(&[swapped], &dev).unwrap(), &targets, Some(&mask)).unwrap();
+    assert!((l_b.to_scalar::<f32>().unwrap() - 4.0).abs() < 1e-6);
+    // Its gradient is the finite difference's.
+    let start = [[0.1f32, 0.2, 0.3], [-0.2, 0.1, -0.4], [5., 5., 5.]];
+    let var = candle_core::Var::from_tensor(&Tensor::new(&[start], &dev).unwrap()).unwrap();
+    let grads = loss::chamfer(var.as_tensor(), &targets, &mask)
+        .unwrap()
+        .backward()
+        .unwrap();
+    let g = grads
+        .get(var.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let h = 1e-3f32;
+    for i in 0..9 {
+        let (mut up, mut down) = (start, start);
+        up[i / 3][i % 3] += h;
+        down[i / 3][i % 3] -= h;
+        let fd = (value(&up) - value(&down)) / (2.0 * h);
+        assert!(
+            (g[i] - fd).abs() < 1e-2,
+            "component {i}: gradient {} against {fd}",
+            g[i]
+        );
+    }
+    assert!(
+        g[6..].iter().all(|&x| x == 0.0),
+        "the padding row has no gradient: {g:?}"
+    );
+}
+
 /// A toy denoising task: patches of points on a plane z = 0 with the centre lifted by h; the target is the plane.
 fn toy_batch(b: usize, n: usize, seed: u64) -> (Tensor, Tensor, Tensor) {
     let mut r = pointclean_spatial::SplitMix64::new(seed);

@@ -80,8 +80,8 @@ pub fn chamfer(prediction: &Tensor, targets: &Tensor, mask: &Tensor) -> Result<T
         .sqr()?
         .sum(D::Minus1)?;
     let far = ((mask.ones_like()? - mask)? * FAR)?; // [B, N]
-    let to_target = d2.broadcast_add(&far.unsqueeze(1)?)?.min(D::Minus1)?; // [B, N] over i
-    let to_prediction = d2.broadcast_add(&far.unsqueeze(2)?)?.min(1)?; // [B, N] over j
+    let to_target = d2.broadcast_add(&far.unsqueeze(1)?)?.min(D::Minus1)?; // [B, N]: each p̃_i's nearest t_j
+    let to_prediction = d2.broadcast_add(&far.unsqueeze(2)?)?.min(1)?; // [B, N]: each t_j's nearest p̃_i
     let total = mask.sum_all()?.to_scalar::<f32>()?.max(1.0) as f64;
     (to_target.mul(mask)?.sum_all()? + to_prediction.mul(mask)?.sum_all()?)? / total
 }

@@ -129,7 +129,7 @@ fn parse_knot(v: &str) -> Result<Knot> {
 }
 
 pub fn run(o: &PassesOptions) -> Result<()> {
-    crate::clean::check_centre_weight(o.centre_weight)?;
+    let centre_weight = crate::clean::check_centre_weight(o.centre_weight)?;
     let knots = o.knots.iter().map(|k| parse_knot(k)).collect::<Result<Vec<Knot>>>()?;
     if knots.windows(2).any(|w| w[1].noise < w[0].noise) {
         bail!("--knots: σ̂/r must increase from knot to knot");
@@ -256,7 +256,7 @@ pub fn run(o: &PassesOptions) -> Result<()> {
             let defaults = || {
                 let mut s = Settings::new(o.radius);
                 s.threads = o.threads;
-                s.centre_weight = o.centre_weight;
+                s.centre_weight = centre_weight;
                 s
             };
             for &(p, step, scale) in &grid {

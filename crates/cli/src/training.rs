@@ -256,7 +256,7 @@ impl ExampleSource for Generated {
 
     fn example(&self, epoch: usize, i: usize) -> Example {
         let mut r = example_rng(self.seed, epoch, i);
-        let mut clean = std::borrow::Cow::Borrowed(&self.shapes[i]);
+        let mut clean = self.shapes[i].clone();
         // The relief's own draws, so that a configuration without it draws what it always did.
         if let Some(relief) = self.relief {
             let mut rr = example_rng(self.seed ^ 0x005E_11EF, epoch, i);
@@ -264,21 +264,20 @@ impl ExampleSource for Generated {
                 let waves: Vec<_> = (0..relief.waves)
                     .map(|_| corrupt::ShearWave::draw(&mut rr, relief.wavelengths, relief.amplitude))
                     .collect();
-                corrupt::ripple(clean.to_mut(), &waves);
+                corrupt::ripple(&mut clean, &waves);
             }
         }
-        let clean: &Vec<[f64; 3]> = &clean;
         let level = self.levels[r.below(self.levels.len() as u64) as usize];
         let sigma = corrupt::noise_sigma(level, 1.0);
         let mut noisy = clean.clone();
         corrupt::add_gaussian_noise(&mut noisy, sigma, r.next_u64());
         let labels = (self.stage == Stage::Outliers).then(|| {
             let (fraction, kind) = draw_outliers(&mut r, &self.fractions, self.uniform);
-            corrupt::replace_with_outliers(&mut noisy, clean, fraction, kind, sigma, r.next_u64())
+            corrupt::replace_with_outliers(&mut noisy, &clean, fraction, kind, sigma, r.next_u64())
         });
         Example {
             noisy,
-            clean: Some(clean.clone()),
+            clean: Some(clean),
             labels,
             radius: self.radius,
         }

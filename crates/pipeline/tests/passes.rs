@@ -242,24 +242,35 @@ fn the_local_jet_blends_into_the_networks_positions_by_its_weight() {
     }
 }
 
+/// `noisy` after two denoising passes of the untrained denoiser, with `tweak` applied to the default settings.
+fn two_passes(noisy: &[[f64; 3]], tweak: impl Fn(&mut Settings)) -> Vec<[f64; 3]> {
+    let net = untrained_denoiser();
+    let mut s = Settings::new(RADIUS);
+    s.set_passes("2", 1.0).unwrap();
+    tweak(&mut s);
+    clean_cloud(noisy, &denoise_only(&net), &s).unwrap().0.xyz
+}
+
+/// How many points `a` and `b` hold in different places.
+fn differ(a: &[[f64; 3]], b: &[[f64; 3]]) -> usize {
+    a.iter().zip(b).filter(|(a, b)| a != b).count()
+}
+
 #[test]
 fn the_denoisers_patches_follow_the_scale() {
-    let net = untrained_denoiser();
-    let networks = denoise_only(&net);
     let noisy = plane(0.1 * RADIUS, 4);
     let run = |scale: Option<f64>| {
-        let mut s = Settings::new(RADIUS);
-        s.set_passes("2", 1.0).unwrap();
-        if let Some(scale) = scale {
-            s.set_denoise_scale(scale);
-        }
-        clean_cloud(&noisy, &networks, &s).unwrap().0.xyz
+        two_passes(&noisy, |s| {
+            if let Some(scale) = scale {
+                s.set_denoise_scale(scale);
+            }
+        })
     };
     let (full, same, half) = (run(None), run(Some(1.0)), run(Some(0.5)));
     assert_eq!(full, same, "scale 1 is the run's radius");
-    let moved = half.iter().zip(&noisy).filter(|(a, b)| a != b).count();
+    let moved = differ(&half, &noisy);
     assert!(moved > noisy.len() * 9 / 10, "{moved} moved at half the radius");
-    let differ = half.iter().zip(&full).filter(|(a, b)| a != b).count();
+    let differ = differ(&half, &full);
     assert!(
         differ > noisy.len() * 9 / 10,
         "{differ} differ: smaller patches, other displacements"
@@ -268,23 +279,17 @@ fn the_denoisers_patches_follow_the_scale() {
 
 #[test]
 fn the_denoisers_predictions_are_weighted_towards_patch_centres_by_default() {
-    let net = untrained_denoiser();
-    let networks = denoise_only(&net);
     let noisy = plane(0.1 * RADIUS, 4);
-    let run = |power: Option<f64>| {
-        let mut s = Settings::new(RADIUS);
-        s.set_passes("2", 1.0).unwrap();
-        if let Some(p) = power {
-            s.centre_weight = p;
-        }
-        clean_cloud(&noisy, &networks, &s).unwrap().0.xyz
-    };
+    let run = |power: f64| two_passes(&noisy, |s| s.centre_weight = power);
     const { assert!(CENTRE_WEIGHT > 0.0) };
-    let (default, weighted, flat) = (run(None), run(Some(CENTRE_WEIGHT)), run(Some(0.0)));
-    assert_eq!(default, weighted, "the default weighs by CENTRE_WEIGHT");
-    for (p, other) in [(0.0, &weighted), (3.0, &run(Some(3.0)))] {
-        let against = if p == 0.0 { &flat } else { &weighted };
-        let differ = against.iter().zip(other).filter(|(a, b)| a != b).count();
+    let weighted = run(CENTRE_WEIGHT);
+    assert_eq!(
+        two_passes(&noisy, |_| ()),
+        weighted,
+        "the default weighs by CENTRE_WEIGHT"
+    );
+    for (p, other) in [(0.0, run(0.0)), (3.0, run(3.0))] {
+        let differ = differ(&weighted, &other);
         assert!(differ > noisy.len() * 9 / 10, "power {p}: {differ} differ");
     }
 }

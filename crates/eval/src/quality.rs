@@ -422,6 +422,7 @@ pub fn markdown(report: &QualityReport, options: &QualityOptions) -> String {
 }
 
 fn denoise_markdown(s: &mut String, means: &[(String, String, f64, f64)], levels: &[f64], shapes: usize) {
+    // Four decimals: the default and the best classic filter can differ in the fourth (1 %: 0.1452 against 0.1454).
     s.push_str(&format!(
         "Mean Chamfer measure ×1e4 over {} shapes (unit diagonal; lower is better)\n\n",
         shapes
@@ -441,7 +442,7 @@ fn denoise_markdown(s: &mut String, means: &[(String, String, f64, f64)], levels
     for (m, st) in &methods {
         s.push_str(&format!("| {m} | {st} |"));
         for &l in levels {
-            s.push_str(&cell(m, st, l).map_or(" – |".into(), |v| format!(" {:.3} |", v * 1e4)));
+            s.push_str(&cell(m, st, l).map_or(" – |".into(), |v| format!(" {:.4} |", v * 1e4)));
         }
         s.push('\n');
     }
@@ -451,7 +452,7 @@ fn denoise_markdown(s: &mut String, means: &[(String, String, f64, f64)], levels
             .iter()
             .filter(|x| x.2 == l && (x.0 == "jet" || x.0 == "bilateral"))
             .min_by(|a, b| a.3.total_cmp(&b.3));
-        s.push_str(&best.map_or(" – |".into(), |b| format!(" {:.3} ({} {}) |", b.3 * 1e4, b.0, b.1)));
+        s.push_str(&best.map_or(" – |".into(), |b| format!(" {:.4} ({} {}) |", b.3 * 1e4, b.0, b.1)));
     }
     s.push_str("\n\n");
 }

@@ -654,11 +654,27 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
         let text = std::fs::read_to_string(&jets).unwrap();
         chamfer(text.lines().last().unwrap())
     };
-    assert_ne!(
-        auto_of(&[]),
-        auto_of(&["--no-sparse-jet"]),
-        "the extra jet on the sparse sphere"
+    let (calibrated, without) = (auto_of(&[]), auto_of(&["--no-sparse-jet"]));
+    assert_ne!(calibrated, without, "the extra jet on the sparse sphere");
+    // `--sparse-jet`: the calibrated values written out are the default; weight 0 is none at all.
+    assert_eq!(
+        auto_of(&["--sparse-jet", "1:1.15:0.02:0.028:0.07:0.08:0.6:64"]),
+        calibrated
     );
+    assert_eq!(auto_of(&["--sparse-jet", "1:1.15:0.02:0.028:0.07:0.08:0:64"]), without);
+    for bad in [
+        "1.15:1:0.02:0.028:0.07:0.08:0.6:64",
+        "1:1.15:0.028:0.02:0.07:0.08:0.6:64",
+        "1:1.15:0.02:0.028:0.07:0.08:1.5:64",
+        "1:1.15:0.02:0.028:0.07:0.08:0.6:500",
+        "1:1.15:0.02:0.028:0.07:0.08:0.6",
+        "1:1.15:a:0.028:0.07:0.08:0.6:64",
+    ] {
+        assert_one_line_error(
+            &bench_passes(&["--passes", "0", "--sparse-jet", bad], &jets),
+            "--sparse-jet",
+        );
+    }
     let dragon = tmp.path().join("dragon100k.xyz");
     std::fs::copy(&shape, &dragon).unwrap();
     let o = run(&["bench", "passes", "--shapes", dragon.to_str().unwrap()]);

@@ -18,7 +18,8 @@ use pointclean_eval::metrics::cloud_distances;
 use pointclean_eval::quality::load_shape;
 use pointclean_model::Stage;
 use pointclean_pipeline::{
-    clean_cloud, models, noise_estimate, Knot, Networks, NoiseEstimate, PassSchedule, Settings, JET_NEIGHBOURS,
+    clean_cloud, models, noise_estimate, Knot, Networks, NoiseEstimate, PassSchedule, Settings, SparseJet,
+    JET_NEIGHBOURS,
 };
 
 /// Flags of `pointclean bench passes`.
@@ -42,7 +43,8 @@ pub struct PassesOptions {
     /// The schedule the `auto` column runs, as knots `σ̂/r:passes:step:scale[:jet[:points]]` by increasing σ̂/r
     /// (default: the calibrated one; jet: the weight of the local jet in the final position, default 0; points:
     /// the jet's, default 32): how a candidate schedule is checked before it is built in. Without the calibrated
-    /// extra jet where the points are sparse (its keys are the calibrated knots'); the density correction stays.
+    /// extra jet where the points are sparse (its keys are the calibrated knots'; `--sparse-jet` puts one back);
+    /// the density correction stays.
     #[arg(long, num_args = 1..)]
     pub knots: Vec<String>,
     /// The `auto` column's density correction of the noise estimate, as pairs `wide:narrow` (σ̂/r) by
@@ -55,8 +57,15 @@ pub struct PassesOptions {
     pub no_density: bool,
     /// The `auto` column without the extra jet where the points are sparse (the calibrated knots' jet weights
     /// alone; `--knots` leaves it out anyway).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "sparse_jet")]
     pub no_sparse_jet: bool,
+    /// The `auto` column's extra jet where the points are sparse, as
+    /// `ratio0:ratio1:key0:key1:key2:key3:weight:points` (default: the calibrated one,
+    /// `pointclean_pipeline::SPARSE_JET`): none below a ratio (16-point estimate / key) of `ratio0`, whole from
+    /// `ratio1`, faded in over keys `key0`–`key1` and out over `key2`–`key3`, `weight` of the way to a jet of
+    /// `points` points. Kept with `--knots`.
+    #[arg(long)]
+    pub sparse_jet: Option<String>,
     /// Denoiser: `default` (embedded) or a model directory, or a `.json` network file.
     #[arg(long, default_value = "default")]
     pub model: String,
@@ -95,6 +104,32 @@ fn parse_density(v: &str) -> Result<(f64, f64)> {
         [w, n] if w.is_finite() && n.is_finite() && w >= 0.0 && n >= 0.0 => Ok((w, n)),
         _ => bail!("--density {v}: expected wide:narrow, two numbers ≥ 0"),
     }
+}
+
+/// The `--sparse-jet` value: `ratio0:ratio1:key0:key1:key2:key3:weight:points`.
+fn parse_sparse_jet(v: &str) -> Result<SparseJet> {
+    let form = "ratio0:ratio1:key0:key1:key2:key3:weight:points";
+    let n = numbers(v).ok_or_else(|| anyhow::anyhow!("--sparse-jet {v}: expected {form}, eight numbers"))?;
+    let [r0, r1, k0, k1, k2, k3, weight, points] = n[..] else {
+        bail!("--sparse-jet {v}: expected {form}, eight numbers");
+    };
+    let ordered = |xs: &[f64]| xs.iter().all(|x| x.is_finite() && *x >= 0.0) && xs.windows(2).all(|w| w[0] <= w[1]);
+    if !ordered(&[r0, r1])
+        || !ordered(&[k0, k1, k2, k3])
+        || !(0.0..=1.0).contains(&weight)
+        || !(10.0..=128.0).contains(&points)
+    {
+        bail!(
+            "--sparse-jet {v}: expected {form} with 0 ≤ ratio0 ≤ ratio1, 0 ≤ key0 ≤ key1 ≤ key2 ≤ key3, weight 0–1, \
+             points 10–128"
+        );
+    }
+    Ok(SparseJet {
+        ratio: (r0, r1),
+        keys: [k0, k1, k2, k3],
+        weight,
+        points,
+    })
 }
 
 /// One `--knots` value: `σ̂/r:passes:step:scale[:jet[:points]]`.
@@ -145,6 +180,9 @@ pub fn run(o: &PassesOptions) -> Result<()> {
     }
     if o.no_sparse_jet {
         schedule.sparse_jet = None;
+    }
+    if let Some(v) = &o.sparse_jet {
+        schedule.sparse_jet = Some(parse_sparse_jet(v)?);
     }
     if !o.density.is_empty() {
         schedule.density = o.density.iter().map(|v| parse_density(v)).collect::<Result<_>>()?;

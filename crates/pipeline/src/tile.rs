@@ -98,7 +98,7 @@ impl Settings {
             iterations: schedule.max(),
             schedule: Some(schedule),
             threshold: 0.5,
-            coverage: 4.0,
+            coverage: COVERAGE,
             outlier_coverage: 16.0,
             centre_weight: CENTRE_WEIGHT,
             outlier_radius: None,
@@ -367,9 +367,9 @@ pub struct PassSchedule {
 /// where the jet holds up (`docs/MODELS.md`). Sparseness is the ratio of a point's 16-point noise estimate to its
 /// key ([`PassSchedule::key`]; 1 where the points are dense): as it goes from `ratio.0` to `ratio.1`, the jet's
 /// weight and points go linearly from the knots' towards `weight` and `points` (a weight is never lowered). Only
-/// where the knots already blend the jet in: the share grows from 0 to 1 as the key goes from `keys[0]` to
-/// `keys[1]` and falls back to 0 from `keys[2]` to `keys[3]`, so a point the knots give no passes stays where it
-/// is, and heavy noise (where the jet rounds edges off) keeps the knots' weights.
+/// over a band of keys: the share grows from 0 to 1 as the key goes from `keys[0]` to `keys[1]` and falls back to
+/// 0 from `keys[2]` to `keys[3]`, so a point the knots give no passes stays where it is, and heavy noise (where
+/// the jet rounds edges off) keeps the knots' weights.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SparseJet {
     /// Ratios (16-point estimate / key) where the extra weight starts and where it is whole.
@@ -465,11 +465,13 @@ pub const WIDE_NOISE_RADIUS: f64 = 0.4;
 const WIDE_NOISE_MIN_POINTS: usize = 20;
 
 /// The calibrated schedule's [`SparseJet`], set on the training shapes at full density and a third of their
-/// points (`docs/MODELS.md`): whole at a ratio of 1.15 (sparse `column` at 1 % reads 1.14), 0.6 of the way to a
-/// jet of 64 points, between the knots where the jet starts (0.020–0.028) and where it ends (0.061–0.070).
+/// points (`docs/MODELS.md`, session 13; its upper keys at full, half and a quarter, session 18): whole at a ratio
+/// of 1.15 (sparse `column` at 1 % reads 1.14), 0.6 of the way to a jet of 64 points, from the knot where the
+/// knots' jet starts (faded in over 0.020–0.028) through the band where 1.5 % noise reads on sparse points, past
+/// the knots' own jet (faded out over 0.070–0.080).
 pub const SPARSE_JET: SparseJet = SparseJet {
     ratio: (1.0, 1.15),
-    keys: [0.020, 0.028, 0.061, 0.070],
+    keys: [0.020, 0.028, 0.070, 0.080],
     weight: 0.6,
     points: 64.0,
 };
@@ -1355,6 +1357,10 @@ pub const ISOLATION_K: usize = 4;
 
 /// Points around a point whose isolation distances give the typical one (their median).
 pub const ISOLATION_REFERENCE: usize = 32;
+
+/// The default [`Settings::coverage`]: 8 denoiser patches per point and pass, 1–3 % less error than 4 on every
+/// training shape for about a fifth more denoising time (`docs/MODELS.md`, sessions 8, 14 and 18).
+pub const COVERAGE: f64 = 8.0;
 
 /// The default [`Settings::centre_weight`]: a dense denoiser prediction weighs `1 − 0.99·ρ²` in a point's mean
 /// (`docs/MODELS.md`, Session 16).

@@ -81,8 +81,9 @@ pub struct CleanArgs {
     /// Outlier probability above which a point is an outlier.
     #[arg(long, default_value_t = 0.5)]
     pub threshold: f32,
-    /// Dense denoiser: patches per point and pass (more is slower and smoother).
-    #[arg(long, default_value_t = 4.0)]
+    /// Dense denoiser: patches per point and pass (more is slower and smoother: 4 takes about a sixth less time
+    /// on a noisy cloud and leaves it 1–3 % rougher).
+    #[arg(long, default_value_t = pointclean_pipeline::COVERAGE)]
     pub coverage: f64,
     /// Dense denoiser: weight each patch's predictions by their distance from its centre, `(1 − 0.99·ρ²)^P` with
     /// ρ the distance over the patch radius (0: the plain mean over the patches holding a point).

@@ -339,8 +339,8 @@ pub struct BenchOptions {
     /// Denoising passes of our networks: `auto` or a count for every point.
     #[arg(long, default_value = "auto")]
     pub iterations: String,
-    /// Our dense networks: patches per point.
-    #[arg(long, default_value_t = 4.0)]
+    /// Our dense denoiser: patches per point and pass, as `clean --coverage`.
+    #[arg(long, default_value_t = pointclean_pipeline::COVERAGE)]
     pub coverage: f64,
     /// Our dense denoiser: weight of a patch's predictions by distance from its centre, as `clean
     /// --centre-weight`.
@@ -466,7 +466,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         }
         let default = o.model == "default"
             && o.iterations == "auto"
-            && o.coverage == 4.0
+            && o.coverage == pointclean_pipeline::COVERAGE
             && o.centre_weight == pointclean_pipeline::CENTRE_WEIGHT
             && o.tests.is_default()
             && o.noise_free.is_none()

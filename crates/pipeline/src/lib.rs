@@ -28,7 +28,7 @@ pub use run::{
 pub use tile::{
     clean_cloud, clean_tile, isolated_points, noise_estimate, off_surface_points, outlier_scores_at, Cleaned,
     ContaminationCheck, Knot, Networks, NoiseEstimate, NoiseFreeCheck, PassSchedule, Reach, Settings, SpacingTest,
-    SparseJet, TileInput, TileStats, CENTRE_WEIGHT, CONTAMINATED_SHARE, ISOLATION_FACTOR, ISOLATION_K,
+    SparseJet, TileInput, TileStats, CENTRE_WEIGHT, CONTAMINATED_SHARE, COVERAGE, ISOLATION_FACTOR, ISOLATION_K,
     ISOLATION_REFERENCE, JET_NEIGHBOURS, NOISE_FREE_KEY, NOISE_FREE_SHARE, NOISE_NEIGHBOURS, SPACING_FACTOR, SPACING_K,
     SPARSE_JET, SURFACE_FACTOR, SURFACE_NEIGHBOURS, WIDE_NOISE_RADIUS,
 };

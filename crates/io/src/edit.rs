@@ -114,6 +114,20 @@ pub fn classification(info: &SourceInfo, chunk: &PointChunk) -> Option<Vec<u8>> 
     }
 }
 
+/// The return number and number of returns of every point of `chunk`, as the record holds them (`None` where the
+/// source is not LAS). A number of returns of 0 (some producers' "unknown") is passed on as 0.
+pub fn returns(chunk: &PointChunk) -> Option<Vec<[u8; 2]>> {
+    match &chunk.attributes {
+        Attributes::Las(data) => Some(
+            data.return_number()
+                .zip(data.number_of_returns())
+                .map(|(r, n)| [r, n])
+                .collect(),
+        ),
+        _ => None,
+    }
+}
+
 /// Keeps the points for which `keep` is true, in order.
 pub fn retain(chunk: &mut PointChunk, keep: &[bool]) -> Result<()> {
     assert_eq!(keep.len(), chunk.len(), "one flag per point");

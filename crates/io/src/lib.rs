@@ -38,6 +38,7 @@
 #![deny(missing_docs)]
 
 mod chunk;
+pub mod crs;
 pub mod edit;
 mod error;
 mod format;

@@ -112,6 +112,10 @@ fn las_and_laz_round_trips_are_lossless_on_every_shared_file() {
     let mut n = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
+        if path.is_dir() {
+            // The tile catalogue (bcts/): 2.8M points, too many for this test; the pipeline's tests read it.
+            continue;
+        }
         let name = path.file_name().unwrap().to_string_lossy().to_string();
         let (h0, r0) = las_records(&path, 10_000);
         // LAS → LAS
@@ -968,5 +972,37 @@ fn every_point_format_round_trips_losslessly() {
                 .unwrap_or_else(|| panic!("format {n}: {} lost", d.name));
             assert!(c0[k] == c2[j], "format {n}: {} differs", d.name);
         }
+    }
+}
+
+/// The process's umask, from /proc (Linux).
+#[cfg(target_os = "linux")]
+fn umask() -> u32 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let line = status
+        .lines()
+        .find(|l| l.starts_with("Umask:"))
+        .expect("Umask in /proc/self/status");
+    u32::from_str_radix(line.split_whitespace().nth(1).unwrap(), 8).unwrap()
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn outputs_get_the_permissions_of_any_new_file() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let xyz = dir.path().join("in.xyz");
+    std::fs::write(&xyz, "0 0 0\n1 0 0\n0 1 0\n").unwrap();
+    for name in ["out.las", "out.laz", "out.ply", "out.xyz"] {
+        let out = dir.path().join(name);
+        let mut source = pointclean_io::open(&xyz).unwrap();
+        let mut sink = pointclean_io::create(&out, source.info(), &Default::default()).unwrap();
+        let mut chunk = pointclean_io::PointChunk::default();
+        while source.read_chunk(10, &mut chunk).unwrap() > 0 {
+            sink.write_chunk(&chunk).unwrap();
+        }
+        sink.finish().unwrap();
+        let mode = std::fs::metadata(&out).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o666 & !umask(), "{name}: {mode:o}");
     }
 }

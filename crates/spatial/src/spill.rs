@@ -6,8 +6,8 @@
 //! while loading, by the tile being loaded. The scratch directory is removed when the [`Spill`] (or the
 //! [`SpillWriter`], on error) is dropped.
 //!
-//! Spill file: a sequence of blocks `[u32 records][u32 compressed bytes][zstd(records × (u64 index, f64 x, y, z))]`,
-//! little-endian.
+//! Spill file: a sequence of blocks `[u32 records][u32 compressed bytes][zstd(records × (u64 index, f64 x, y, z, u8
+//! tag))]`, little-endian. The tag is the caller's byte per point (the pipeline's point role), carried untouched.
 
 use std::fs::{File, OpenOptions};
 use std::io::Write;
@@ -17,7 +17,7 @@ use crate::cloud::Cloud;
 use crate::error::{Error, Result};
 use crate::tiling::{TileId, Tiling};
 
-const RECORD: usize = 32;
+const RECORD: usize = 33;
 const ZSTD_LEVEL: i32 = 1;
 
 /// Bins points into per-tile spill files.
@@ -52,6 +52,8 @@ pub struct TilePoints {
     pub original: Vec<u64>,
     /// File coordinates.
     pub xyz: Vec<[f64; 3]>,
+    /// The tag each point was binned with ([`SpillWriter::push_tagged`]; 0 by default).
+    pub tag: Vec<u8>,
     /// `original[..core]` are the core points.
     pub core: usize,
 }
@@ -125,8 +127,13 @@ impl SpillWriter {
         })
     }
 
-    /// Bins one point.
+    /// Bins one point (tag 0).
     pub fn push(&mut self, original: u64, xyz: [f64; 3]) -> Result<()> {
+        self.push_tagged(original, xyz, 0)
+    }
+
+    /// Bins one point with the caller's `tag` (returned with it by [`Spill::load`]).
+    pub fn push_tagged(&mut self, original: u64, xyz: [f64; 3], tag: u8) -> Result<()> {
         let t = self.tiling.tile_of(&xyz);
         let b = &mut self.buffers[t];
         if b.capacity() == 0 {
@@ -136,6 +143,7 @@ impl SpillWriter {
         for v in xyz {
             b.extend_from_slice(&v.to_le_bytes());
         }
+        b.push(tag);
         self.counts[t] += 1;
         if b.len() >= self.cap_records * RECORD {
             self.flush(t)?;
@@ -147,6 +155,14 @@ impl SpillWriter {
     pub fn extend(&mut self, original: &[u64], xyz: &[[f64; 3]]) -> Result<()> {
         for (&i, &p) in original.iter().zip(xyz) {
             self.push(i, p)?;
+        }
+        Ok(())
+    }
+
+    /// Bins a run of points with their tags.
+    pub fn extend_tagged(&mut self, original: &[u64], xyz: &[[f64; 3]], tags: &[u8]) -> Result<()> {
+        for ((&i, &p), &t) in original.iter().zip(xyz).zip(tags) {
+            self.push_tagged(i, p, t)?;
         }
         Ok(())
     }
@@ -223,7 +239,7 @@ impl Spill {
     }
 
     /// Decodes every record of tile `t`'s spill into `f` (in binning order).
-    fn scan(&self, t: TileId, mut f: impl FnMut(u64, [f64; 3])) -> Result<()> {
+    fn scan(&self, t: TileId, mut f: impl FnMut(u64, [f64; 3], u8)) -> Result<()> {
         if self.counts[t] == 0 {
             return Ok(());
         }
@@ -264,6 +280,7 @@ impl Spill {
                 f(
                     u64::from_le_bytes(r[..8].try_into().expect("8 bytes")),
                     [v(8), v(16), v(24)],
+                    r[32],
                 );
             }
             seen += records as u64;
@@ -278,8 +295,8 @@ impl Spill {
     /// Tile `t`'s core points.
     pub fn load_core(&self, t: TileId) -> Result<TilePoints> {
         let extent = self.tiling.extent();
-        let mut pts: Vec<(u64, u64, [f64; 3])> = Vec::with_capacity(self.counts[t] as usize);
-        self.scan(t, |i, p| pts.push((morton(&extent, &p), i, p)))?;
+        let mut pts: Vec<Binned> = Vec::with_capacity(self.counts[t] as usize);
+        self.scan(t, |i, p, g| pts.push((morton(&extent, &p), i, p, g)))?;
         Ok(TilePoints {
             tile: t,
             core: pts.len(),
@@ -291,28 +308,33 @@ impl Spill {
     pub fn load(&self, t: TileId) -> Result<TilePoints> {
         let mut tile = self.load_core(t)?;
         let extent = self.tiling.extent();
-        let mut halo: Vec<(u64, u64, [f64; 3])> = Vec::new();
+        let mut halo: Vec<Binned> = Vec::new();
         for n in self.tiling.neighbours(t) {
-            self.scan(n, |i, p| {
+            self.scan(n, |i, p, g| {
                 if self.tiling.in_halo(t, &p) {
-                    halo.push((morton(&extent, &p), i, p));
+                    halo.push((morton(&extent, &p), i, p, g));
                 }
             })?;
         }
         let halo = ordered(halo);
         tile.original.extend(halo.original);
         tile.xyz.extend(halo.xyz);
+        tile.tag.extend(halo.tag);
         Ok(tile)
     }
 }
 
+/// A binned point: Morton key, original index, position, tag.
+type Binned = (u64, u64, [f64; 3], u8);
+
 /// Points sorted by (Morton key, original index).
-fn ordered(mut pts: Vec<(u64, u64, [f64; 3])>) -> TilePoints {
+fn ordered(mut pts: Vec<Binned>) -> TilePoints {
     pts.sort_unstable_by_key(|p| (p.0, p.1));
     TilePoints {
         tile: 0,
         core: 0,
         original: pts.iter().map(|p| p.1).collect(),
         xyz: pts.iter().map(|p| p.2).collect(),
+        tag: pts.iter().map(|p| p.3).collect(),
     }
 }

@@ -374,7 +374,7 @@ fn spill_round_trip_is_bit_exact_and_halos_match_brute_force() {
     want.sort_unstable();
     assert_eq!(back, want, "spill lost or changed a point");
     let (raw, disk) = spill.bytes();
-    assert_eq!(raw, 32 * xyz.len() as u64);
+    assert_eq!(raw, 33 * xyz.len() as u64, "index, xyz and a tag byte per point");
     assert!(disk > 0);
     drop(spill);
     assert!(!dir.exists(), "scratch left behind");
@@ -545,4 +545,28 @@ fn cloud_knn_is_exact_on_a_quantised_grid_full_of_ties() {
             assert_knn_exact(&c, &xyz, &orig, q, k, 0.015);
         }
     }
+}
+
+#[test]
+fn spill_tags_travel_with_their_points_into_core_and_halo() {
+    let tmp = tempfile::tempdir().unwrap();
+    let n = 2000u64;
+    let xyz: Vec<[f64; 3]> = (0..n).map(|i| [(i % 50) as f64, (i / 50) as f64, 0.0]).collect();
+    let orig: Vec<u64> = (0..n).collect();
+    let tags: Vec<u8> = orig.iter().map(|&i| (i * 37 % 251) as u8).collect();
+    let extent = Bounds::of(xyz.iter().copied()).unwrap();
+    let tiling = Tiling::new(extent, 10.0, GridMode::Xy, 3.0).unwrap();
+    let mut w = SpillWriter::new(tiling.clone(), Some(tmp.path()), 4096).unwrap();
+    w.extend_tagged(&orig, &xyz, &tags).unwrap();
+    let spill = w.finish().unwrap();
+    let mut seen = 0;
+    for t in 0..tiling.len() {
+        let tile = spill.load(t).unwrap();
+        assert_eq!(tile.tag.len(), tile.len());
+        for (o, g) in tile.original.iter().zip(&tile.tag) {
+            assert_eq!(*g, tags[*o as usize], "tag of point {o}");
+        }
+        seen += tile.core;
+    }
+    assert_eq!(seen as u64, n);
 }

@@ -11,8 +11,10 @@
 //! keyed by original index, every sum runs in original-index order.
 #![deny(missing_docs)]
 
+pub mod airborne;
 mod cancel;
 mod error;
+pub mod height_fit;
 pub mod models;
 mod network;
 mod results;
@@ -23,7 +25,8 @@ pub use cancel::Cancel;
 pub use error::{Error, Result};
 pub use network::Network;
 pub use run::{
-    clean_file, peak_rss, CleanOptions, Event, OutlierCounts, OutlierMode, Report, NOISE_CLASSES, SCORE_ATTRIBUTE,
+    clean_file, peak_rss, AirborneMode, AirborneReport, CleanOptions, Event, OutlierCounts, OutlierMode, Report,
+    NOISE_CLASSES, SCORE_ATTRIBUTE,
 };
 pub use tile::{
     clean_cloud, clean_tile, isolated_points, noise_estimate, off_surface_points, outlier_scores_at, Cleaned,

@@ -25,7 +25,9 @@ use pointclean_io::{edit, Dimension, Format, PointChunk, ScalarType, SinkOptions
 use pointclean_spatial::{Bounds, GridMode, RadiusPolicy, SpillWriter, TileBudget, Tiling};
 use serde::Serialize;
 
+use crate::airborne::{self, role, Airborne, AirborneCounts, AlsNoise, RoleRules, OPEN_CLASSES, SURFACE_CLASSES};
 use crate::error::{Error, Result};
+use crate::height_fit::SurfaceFit;
 use crate::results::{PointResult, ResultStore};
 use crate::tile::{clean_tile, Networks, Reach, Settings, TileInput, TileStats};
 use crate::Cancel;
@@ -48,9 +50,30 @@ pub const NOISE_CLASSES: [u8; 2] = [7, 18];
 /// Name of the score attribute written with `scores`.
 pub const SCORE_ATTRIBUTE: &str = "outlier_score";
 
+/// Whether a run treats its input as an airborne tile ([`crate::airborne`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AirborneMode {
+    /// A LAS/LAZ file that is classified or holds multi-return pulses.
+    Auto,
+    /// Any LAS/LAZ file.
+    On,
+    /// Never: every point is seen by both networks, as on an object scan.
+    Off,
+}
+
 /// Options of [`clean_file`].
 #[derive(Debug, Clone)]
 pub struct CleanOptions {
+    /// Airborne handling ([`AirborneMode::Auto`] by default).
+    pub airborne: AirborneMode,
+    /// Classes denoised on a classified airborne tile; `None`: [`SURFACE_CLASSES`].
+    pub denoise_classes: Option<Vec<u8>>,
+    /// The airborne noise tests; their `metres_per_unit` is replaced by the file's CRS unit, or by
+    /// `metres_per_unit` below where given.
+    pub als: AlsNoise,
+    /// Metres per file unit, overriding the CRS (a file without one is taken to be in metres).
+    pub metres_per_unit: Option<f64>,
     /// Outlier handling; `None`: `Classify` for LAS/LAZ output, `Remove` otherwise.
     pub outliers: Option<OutlierMode>,
     /// Class given to outliers in `Classify` mode (7: low noise; 18: high noise).
@@ -85,6 +108,10 @@ pub struct CleanOptions {
 impl Default for CleanOptions {
     fn default() -> CleanOptions {
         CleanOptions {
+            airborne: AirborneMode::Auto,
+            denoise_classes: None,
+            als: AlsNoise::default(),
+            metres_per_unit: None,
             outliers: None,
             noise_class: 7,
             withheld: false,
@@ -192,6 +219,41 @@ pub struct Report {
     pub points_per_second: f64,
     /// Peak resident memory of the process (VmHWM), bytes, where the OS tells.
     pub peak_rss_bytes: Option<u64>,
+    /// How the run treated an airborne tile; `None` for an object scan.
+    pub airborne: Option<AirborneReport>,
+}
+
+/// What the airborne rules did in a run ([`Report::airborne`]).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct AirborneReport {
+    /// The file is classified: classes decided what was denoised (else returns and geometry did).
+    pub classified: bool,
+    /// Classes denoised where classified.
+    pub surface_classes: Vec<u8>,
+    /// Metres per file unit, and where that came from (`crs`, `option` or `assumed`).
+    pub metres_per_unit: f64,
+    /// `crs`, `option` or `assumed` (no CRS unit: metres).
+    pub unit_source: String,
+    /// Points the noise tests found below the survey of their column (low noise).
+    pub low_noise: u64,
+    /// Points they found above it (high noise).
+    pub high_noise: u64,
+    /// Points not denoised because of their class.
+    pub left_by_class: u64,
+    /// Points not denoised because they are a return of a pulse that went on (multi-return, not the last).
+    pub left_by_returns: u64,
+    /// Points not denoised because their neighbourhood is volumetric at every scale.
+    pub left_by_geometry: u64,
+    /// Surface points the height-field fit left where they were (their group reads noise-free, or the fit does
+    /// not describe the surface there).
+    pub left_by_fit: u64,
+    /// The ground's noise (metres: the median residual of its reference fits) where it passes the gate and the
+    /// ground is denoised; `None`: it reads noise-free and is left.
+    pub ground_noise: Option<f64>,
+    /// The same for the other surface classes.
+    pub other_surface_noise: Option<f64>,
+    /// Points of the full-density windows the noise was read on.
+    pub window_points: u64,
 }
 
 /// Who flagged a run's outliers ([`Report::outliers_by`]); they sum to [`Report::outliers`].
@@ -300,6 +362,102 @@ fn stream(
     })
 }
 
+/// A point's class and `[return number, number of returns]`.
+type Record = (u8, [u8; 2]);
+
+/// The most points the full-density windows hold ([`Windows`]).
+const WINDOW_POINTS: usize = 200_000;
+
+/// Full-density windows of a LAS file: cells of a 32 × 32 grid over its header's bounds, drawn (by a fixed hash)
+/// so that they hold about [`WINDOW_POINTS`] of its points; every cell where it has fewer points.
+struct Windows {
+    min: [f64; 2],
+    cell: [f64; 2],
+    share: f64,
+}
+
+impl Windows {
+    const GRID: usize = 32;
+
+    fn of(info: &SourceInfo, wanted: bool) -> Option<Windows> {
+        let header = info.las_header.as_ref().filter(|_| wanted)?;
+        let b = header.bounds();
+        let span = [b.max.x - b.min.x, b.max.y - b.min.y];
+        if !(span[0] >= 0.0 && span[1] >= 0.0 && span.iter().all(|s| s.is_finite())) {
+            return None;
+        }
+        let n = header.number_of_points().max(1) as f64;
+        Some(Windows {
+            min: [b.min.x, b.min.y],
+            cell: span.map(|s| (s / Self::GRID as f64).max(f64::MIN_POSITIVE)),
+            share: (WINDOW_POINTS as f64 / n).min(1.0),
+        })
+    }
+
+    fn holds(&self, p: &[f64; 3]) -> bool {
+        if self.share >= 1.0 {
+            return true;
+        }
+        let c = |k: usize| (((p[k] - self.min[k]) / self.cell[k]).floor().max(0.0) as u64).min(Self::GRID as u64 - 1);
+        let h = pointclean_spatial::SplitMix64::new(c(0) * Self::GRID as u64 + c(1)).next_u64();
+        (h >> 11) as f64 / (1u64 << 53) as f64 <= self.share
+    }
+}
+
+/// The description of `path` (its header), without reading its points.
+fn info_of(path: &Path) -> Result<SourceInfo> {
+    Ok(pointclean_io::open(path)?.info().clone())
+}
+
+/// What the records of a file say about it, gathered while scanning: the classes seen, whether any pulse has
+/// several returns, whether it is LAS.
+struct RecordFacts {
+    classes: [bool; 256],
+    multi_return: bool,
+    las: bool,
+}
+
+impl Default for RecordFacts {
+    fn default() -> RecordFacts {
+        RecordFacts {
+            classes: [false; 256],
+            multi_return: false,
+            las: false,
+        }
+    }
+}
+
+impl RecordFacts {
+    /// Notes `chunk`'s classes and returns (when `wanted`) and returns them per point; `None` for non-LAS.
+    fn read(&mut self, info: &SourceInfo, chunk: &PointChunk, wanted: bool) -> Option<Vec<Record>> {
+        if !wanted {
+            return None;
+        }
+        let returns = edit::returns(chunk)?;
+        let classes = edit::classification(info, chunk)?;
+        self.las = true;
+        for (&c, r) in classes.iter().zip(&returns) {
+            self.classes[c as usize] = true;
+            self.multi_return |= r[1] > 1;
+        }
+        Some(classes.into_iter().zip(returns).collect())
+    }
+
+    /// Some point has a class that says what it hit.
+    fn classified(&self) -> bool {
+        (0..256).any(|c| self.classes[c] && !OPEN_CLASSES.contains(&(c as u8)))
+    }
+
+    /// Is the file an airborne tile under `options`?
+    fn airborne(&self, options: &CleanOptions) -> bool {
+        match options.airborne {
+            AirborneMode::Off => false,
+            AirborneMode::On => self.las,
+            AirborneMode::Auto => self.las && (self.classified() || self.multi_return),
+        }
+    }
+}
+
 /// Which points of a chunk are skipped (already noise), when asked.
 fn skipped(info: &SourceInfo, chunk: &PointChunk, skip: bool) -> Vec<bool> {
     // Decoding the classes costs a pass over the records: only when asked.
@@ -369,6 +527,12 @@ pub fn clean_file(
     let mut count = 0u64;
     let mut skipped_count = 0u64;
     let mut sample: Vec<[f64; 3]> = Vec::new();
+    // The class and returns of each sample point, for the airborne roles (decided once the whole file is read).
+    let mut sample_records: Vec<Record> = Vec::new();
+    let mut facts = RecordFacts::default();
+    // Full-density windows of the file, where the surfaces' noise is read (a thinned sample reads sparser ones).
+    let windows = Windows::of(&info_of(input)?, options.airborne != AirborneMode::Off);
+    let mut window_points: Vec<([f64; 3], Record)> = Vec::new();
     let mut stride = 1u64;
     const SAMPLE: usize = 200_000;
     progress(Event::Stage {
@@ -377,6 +541,7 @@ pub fn clean_file(
     });
     let info = stream(input, options.chunk_points, cancel, |info, chunk| {
         let skip = skipped(info, chunk, options.skip_classified);
+        let records = facts.read(info, chunk, options.airborne != AirborneMode::Off);
         for (i, p) in chunk.xyz.iter().enumerate() {
             if skip[i] {
                 skipped_count += 1;
@@ -386,12 +551,25 @@ pub fn clean_file(
                 Some(b) => b.extend(*p),
                 None => bounds = Bounds::of([*p]),
             }
+            if let (Some(w), Some(r)) = (&windows, &records) {
+                if w.holds(p) && window_points.len() < WINDOW_POINTS {
+                    window_points.push((*p, r[i]));
+                }
+            }
             if count.is_multiple_of(stride) {
                 sample.push(*p);
+                if let Some(r) = &records {
+                    sample_records.push(r[i]);
+                }
                 if sample.len() >= 2 * SAMPLE {
                     stride *= 2;
                     let mut k = 0;
                     sample.retain(|_| {
+                        k += 1;
+                        (k - 1) % 2 == 0
+                    });
+                    let mut k = 0;
+                    sample_records.retain(|_| {
                         k += 1;
                         (k - 1) % 2 == 0
                     });
@@ -405,6 +583,39 @@ pub fn clean_file(
     })?;
     report.skipped_classified = skipped_count;
     report.seconds.scan = t.elapsed().as_secs_f64();
+    // The sample's share of the points it was drawn from (1 up to 400k points).
+    let mut sampled_share = sample.len() as f64 / count.max(1) as f64;
+    // An airborne tile: the roles of its points, and the noise tests in its units.
+    let rules = facts.airborne(options).then(|| RoleRules {
+        classified: facts.classified(),
+        surface_classes: options
+            .denoise_classes
+            .clone()
+            .unwrap_or_else(|| SURFACE_CLASSES.to_vec()),
+    });
+    let (metres_per_unit, unit_source) = match (options.metres_per_unit, info.las_header.as_ref()) {
+        (Some(m), _) => (m, "option"),
+        (None, Some(h)) => pointclean_io::crs::metres_per_unit(h).map_or((1.0, "assumed"), |m| (m, "crs")),
+        (None, None) => (1.0, "assumed"),
+    };
+    if let Some(rules) = &rules {
+        report.airborne = Some(AirborneReport {
+            classified: rules.classified,
+            surface_classes: rules.surface_classes.clone(),
+            metres_per_unit,
+            unit_source: unit_source.into(),
+            ..AirborneReport::default()
+        });
+        // The radius is the surfaces': judged on the points that may move.
+        let may_move =
+            |&(class, returns): &Record| matches!(role::of(rules.tag(class, returns)), role::SURFACE | role::GEOMETRY);
+        let keep: Vec<bool> = sample_records.iter().map(may_move).collect();
+        sampled_share = sample.len() as f64 / count.max(1) as f64;
+        if keep.iter().filter(|&&k| k).count() > 1 {
+            let mut it = keep.iter();
+            sample.retain(|_| *it.next().expect("one record per sample point"));
+        }
+    }
 
     // The target description: scores and (for column formats) a classification attribute.
     let mut classify_info = info.clone();
@@ -438,8 +649,8 @@ pub fn clean_file(
     let mut tiles_with_points = Vec::new();
 
     if let Some(extent) = bounds {
-        // The sample's share of the cloud's points (1 up to 400k points).
-        let fraction = sample.len() as f64 / count as f64;
+        // The sample's share of the points it stands for (on an airborne tile: of those the denoiser may move).
+        let fraction = sampled_share;
         // 2. Radius and tiling.
         // `auto`: the median ball holds AUTO_BALL_PATCHES patches' worth of points, the density the networks were
         // trained at (see AUTO_BALL_PATCHES).
@@ -467,19 +678,52 @@ pub fn clean_file(
         }
         let mut settings = options.settings.clone();
         settings.radius = choice.radius;
+        if let Some(rules) = &rules {
+            let t = Instant::now();
+            let fit = SurfaceFit::default();
+            let points: Vec<([f64; 3], u8)> = window_points
+                .iter()
+                .map(|&(p, (c, ret))| (p, rules.tag(c, ret)))
+                .collect();
+            let threads = options.threads.max(1);
+            let surface_noise = airborne::surface_noise(&points, &fit, metres_per_unit, choice.radius, threads);
+            if let Some(a) = &mut report.airborne {
+                a.ground_noise = surface_noise[0].map(|v| v * metres_per_unit);
+                a.other_surface_noise = surface_noise[1].map(|v| v * metres_per_unit);
+                a.window_points = points.len() as u64;
+            }
+            settings.airborne = Some(Airborne {
+                noise: AlsNoise {
+                    metres_per_unit,
+                    ..options.als
+                },
+                fit,
+                surface_noise,
+            });
+            report.seconds.noise_check = t.elapsed().as_secs_f64();
+        }
+        drop(window_points);
         // A cloud that reads noise-free is not denoised (`PassSchedule::noise_free`), judged on the sample: its
         // memory is the sample's noise estimate (up to 400k points, whatever the file's size).
         let t = Instant::now();
         // Every thread (the verdict does not depend on them); the tiles' share is set below.
         settings.threads = options.threads.max(1);
-        if let Some(check) = settings.skip_denoising_if_noise_free(networks, &sample) {
-            report.noise_free_share = Some(check.share);
-            report.iterations = settings.iterations;
+        if rules.is_none() {
+            if let Some(check) = settings.skip_denoising_if_noise_free(networks, &sample) {
+                report.noise_free_share = Some(check.share);
+                report.iterations = settings.iterations;
+            }
+            report.seconds.noise_check = t.elapsed().as_secs_f64();
         }
-        report.seconds.noise_check = t.elapsed().as_secs_f64();
         // A cloud crowded with outliers gets the spacing test (`SpacingTest`), judged on the sample too.
         let t = Instant::now();
-        if let Some(check) = settings.flag_sparse_if_contaminated(networks, &sample, fraction, cancel)? {
+        let contamination = if rules.is_some() {
+            // The noise tests of an airborne tile read no network and need no spacing test.
+            None
+        } else {
+            settings.flag_sparse_if_contaminated(networks, &sample, fraction, cancel)?
+        };
+        if let Some(check) = contamination {
             report.contaminated_share = Some(check.share);
             report.typical_spacing = check.spacing;
         }
@@ -536,17 +780,26 @@ pub fn clean_file(
         let mut writer = SpillWriter::new(tiling, Some(&scratch_parent), 64 << 20)?;
         let mut idx = Vec::new();
         let mut pts = Vec::new();
+        let mut tags = Vec::new();
+        let mut facts = RecordFacts::default();
         stream(input, options.chunk_points, cancel, |info, chunk| {
             let skip = skipped(info, chunk, options.skip_classified);
+            let records = rules.as_ref().and_then(|_| facts.read(info, chunk, true));
             idx.clear();
             pts.clear();
+            tags.clear();
             for i in 0..chunk.len() {
                 if !skip[i] {
                     idx.push(chunk.index[i]);
                     pts.push(chunk.xyz[i]);
+                    let tag = match (&rules, &records) {
+                        (Some(rules), Some(r)) => rules.tag(r[i].0, r[i].1),
+                        _ => role::ANY,
+                    };
+                    tags.push(tag);
                 }
             }
-            writer.extend(&idx, &pts)?;
+            writer.extend_tagged(&idx, &pts, &tags)?;
             progress(Event::Advance(chunk.len() as u64));
             Ok(())
         })?;
@@ -604,6 +857,7 @@ pub fn clean_file(
                                 original: &tile.original,
                                 xyz: &tile.xyz,
                                 dist: &dist,
+                                tag: if settings.airborne.is_some() { &tile.tag } else { &[] },
                                 core: tile.core,
                             },
                             networks,
@@ -660,6 +914,15 @@ pub fn clean_file(
             off_surface: total.flagged_off_surface as u64,
             spacing: total.flagged_spacing as u64,
         };
+        if let Some(a) = &mut report.airborne {
+            let c: AirborneCounts = total.airborne;
+            a.low_noise = c.low as u64;
+            a.high_noise = c.high as u64;
+            a.left_by_class = c.left_by_class as u64;
+            a.left_by_returns = c.left_by_returns as u64;
+            a.left_by_geometry = c.left_by_geometry as u64;
+            a.left_by_fit = c.left_by_fit as u64;
+        }
         report.denoise_patches = total.denoise_patches;
         report.mean_passes = total.core_passes / total.core.max(1) as f64;
         report.seconds.load = load_seconds;

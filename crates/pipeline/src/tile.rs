@@ -27,6 +27,7 @@ use pointclean_model::Head;
 use pointclean_spatial::linalg::{covariance, solve, sym_eigen3};
 use pointclean_spatial::{Cloud, Coord, Near, PatchBatch, PatchOptions, PatchShape, SplitMix64, PADDING};
 
+use crate::airborne::{self, Airborne, AirborneCounts};
 use crate::error::{Error, Result};
 use crate::network::Network;
 use crate::Cancel;
@@ -78,6 +79,10 @@ pub struct Settings {
     /// set by [`Settings::flag_sparse_if_contaminated`] where the cloud is contaminated: the spacing test runs
     /// only with it. `None` until then.
     pub typical_spacing: Option<f64>,
+    /// An airborne tile ([`crate::airborne`]): the outlier stage runs its noise tests instead of the outlier
+    /// network, and only the points whose role ([`TileInput::tag`]) makes them a surface are denoised, by the
+    /// height-field fit. `None`: an object scan, every point seen by both networks.
+    pub airborne: Option<Airborne>,
     /// Inflation: neighbours averaged (PointCleanNet's k = 100), capped at the radius.
     pub inflation_k: usize,
     /// Global seed of the patch draws.
@@ -106,6 +111,7 @@ impl Settings {
             off_surface: Some(SURFACE_FACTOR),
             spacing: Some(SpacingTest::default()),
             typical_spacing: None,
+            airborne: None,
             inflation_k: 100,
             seed: 0,
             threads: 1,
@@ -734,6 +740,13 @@ impl Reach {
         // The isolation and off-surface tests read the network's verdicts up to r out, each of which reads the
         // head's reach.
         let tests = if s.geometric_tests() { 1.0 } else { 0.0 };
+        if let Some(a) = &s.airborne {
+            return Reach {
+                outliers: a.reach(networks, s.radius),
+                pass: 0.0,
+                passes: 0,
+            };
+        }
         Reach {
             outliers: networks.outliers.map_or(0.0, |n| head_reach(n.config().head) + tests),
             pass: networks.denoise.map_or(0.0, |n| head_reach(n.config().head) + 1.0),
@@ -776,6 +789,8 @@ pub struct TileStats {
     pub flagged_off_surface: usize,
     /// Core points the spacing test adds to those three.
     pub flagged_spacing: usize,
+    /// What the airborne rules decided on the core points.
+    pub airborne: AirborneCounts,
 }
 
 impl TileStats {
@@ -794,6 +809,12 @@ impl TileStats {
         self.flagged_isolation += o.flagged_isolation;
         self.flagged_off_surface += o.flagged_off_surface;
         self.flagged_spacing += o.flagged_spacing;
+        let (a, b) = (&mut self.airborne, &o.airborne);
+        a.low += b.low;
+        a.high += b.high;
+        a.left_by_class += b.left_by_class;
+        a.left_by_returns += b.left_by_returns;
+        a.left_by_geometry += b.left_by_geometry;
     }
 }
 
@@ -816,6 +837,9 @@ pub struct TileInput<'a> {
     pub xyz: &'a [[f64; 3]],
     /// Distance to the core.
     pub dist: &'a [f64],
+    /// Each point's role on an airborne tile ([`crate::airborne::role`], [`Settings::airborne`]); empty: every
+    /// point `role::ANY`.
+    pub tag: &'a [u8],
     /// Core points come first.
     pub core: usize,
 }
@@ -834,6 +858,7 @@ pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -
             original: &original,
             xyz,
             dist: &dist,
+            tag: &[],
             core: xyz.len(),
         },
         networks,
@@ -890,6 +915,9 @@ pub fn clean_tile(
     s: &Settings,
     cancel: &Cancel,
 ) -> Result<(Cleaned, TileStats)> {
+    if let Some(a) = &s.airborne {
+        return Ok(airborne::clean_tile(tile, networks, s, a, cancel));
+    }
     let n = tile.xyz.len();
     let r = s.radius;
     let reach = Reach::of(networks, s);
@@ -1518,7 +1546,7 @@ fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, th
 }
 
 /// `f(i)` for `i` in `0..n`, on up to `threads` scoped threads in contiguous blocks.
-fn par_map<T: Send>(n: usize, threads: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+pub(crate) fn par_map<T: Send>(n: usize, threads: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
     let block = n.div_ceil(threads.clamp(1, n.max(1))).max(1);
     let f = &f;
     std::thread::scope(|scope| {

@@ -6,7 +6,9 @@ use std::sync::Mutex;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use pointclean_model::Stage;
-use pointclean_pipeline::{models, CleanOptions, Event, Network, Networks, OutlierMode, Settings, SpacingTest};
+use pointclean_pipeline::{
+    models, AirborneMode, CleanOptions, Event, Network, Networks, OutlierMode, Report, Settings, SpacingTest,
+};
 use pointclean_spatial::RadiusPolicy;
 
 use crate::progress::Progress;
@@ -19,6 +21,16 @@ pub enum OutlierArg {
     Classify,
     /// Keep them unchanged (use with --scores).
     Keep,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum AirborneArg {
+    /// LAS/LAZ that is classified or multi-return.
+    Auto,
+    /// Every LAS/LAZ file.
+    On,
+    /// Never.
+    Off,
 }
 
 /// Flags of `pointclean clean`.
@@ -112,6 +124,41 @@ pub struct CleanArgs {
     /// Pass points already classified as noise (class 7 or 18) through untouched and unseen by the networks.
     #[arg(long)]
     pub skip_noise: bool,
+    /// Airborne tiles: `auto` (a LAS/LAZ file that is classified or holds multi-return pulses), `on` (any LAS/LAZ)
+    /// or `off`. On an airborne tile outliers are found by the airborne noise tests (points under the ground or
+    /// over everything in their column), and only surfaces are denoised: the --denoise-classes where the file is
+    /// classified, else single and last returns whose neighbourhood is not volumetric. Every other point keeps
+    /// its coordinates bit for bit.
+    #[arg(long, value_enum, default_value_t = AirborneArg::Auto)]
+    pub airborne: AirborneArg,
+    /// Airborne tiles: the classes denoised where the file is classified [default: 2,6,9,10,11,17: ground,
+    /// building, water, rail, road, bridge deck]
+    #[arg(long, value_delimiter = ',')]
+    pub denoise_classes: Option<Vec<u8>>,
+    /// Airborne tiles: metres per file unit, where the CRS does not say (0.3048 for feet) [default: the CRS's,
+    /// else 1]
+    #[arg(long)]
+    pub metres_per_unit: Option<f64>,
+    /// Airborne noise tests: radius of a point's vertical column for the low test, metres.
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_COLUMN)]
+    pub als_column: f64,
+    /// Airborne noise tests: radius of a point's vertical column for the high test, metres.
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_HIGH_COLUMN)]
+    pub als_high_column: f64,
+    /// Airborne noise tests: a low point is alone (but for its cluster) within this many metres of its height,
+    /// with the survey above.
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_LOW_GAP)]
+    pub als_low_gap: f64,
+    /// Airborne noise tests: a high point is alone within this many metres of its height, with the survey below.
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_HIGH_GAP)]
+    pub als_high_gap: f64,
+    /// Airborne noise tests: the most points one cluster of noise holds.
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_CLUSTER)]
+    pub als_cluster: usize,
+    /// Airborne noise tests: metres within which a high point's company in its band must lie (a cluster; beyond
+    /// it, structure such as a tree's spire).
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_CLUSTER_RADIUS)]
+    pub als_cluster_radius: f64,
     /// Write counts, radius, tiles, per-stage seconds, points/s and peak memory as JSON.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -244,6 +291,14 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         skip_classified: args.skip_noise,
         scratch: args.scratch.clone(),
         cancel,
+        airborne: match args.airborne {
+            AirborneArg::Auto => AirborneMode::Auto,
+            AirborneArg::On => AirborneMode::On,
+            AirborneArg::Off => AirborneMode::Off,
+        },
+        denoise_classes: args.denoise_classes.clone(),
+        metres_per_unit: check_metres_per_unit(args.metres_per_unit)?,
+        als: als_noise(args)?,
         ..CleanOptions::default()
     };
     let networks = Networks {
@@ -285,7 +340,9 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         None => "not looked for".to_string(),
     };
     let by = &report.outliers_by;
-    let mode = if report.outliers > 0 {
+    let mode = if let Some(a) = &report.airborne {
+        format!("airborne: {} low, {} high; {mode}", a.low_noise, a.high_noise)
+    } else if report.outliers > 0 {
         format!(
             "network {}, isolation {}, off-surface {}{}; {mode}",
             by.network,
@@ -303,13 +360,17 @@ pub fn run(args: &CleanArgs) -> Result<()> {
     } else {
         mode
     };
-    let passes = match report.noise_free_share {
-        Some(share) if report.iterations == 0 => format!(
-            "not denoised: {:.0} % of the sample reads noise-free; --noise-free off denoises it",
-            100.0 * share
-        ),
-        _ => format!("{:.2} passes per point", report.mean_passes),
+    let passes = match (&report.airborne, report.noise_free_share) {
+        (Some(_), _) => String::new(),
+        (None, share) => match share {
+            Some(share) if report.iterations == 0 => format!(
+                "not denoised: {:.0} % of the sample reads noise-free; --noise-free off denoises it",
+                100.0 * share
+            ),
+            _ => format!("{:.2} passes per point", report.mean_passes),
+        },
     };
+    let passes = passes + &left_alone(&report);
     eprintln!(
         "pointclean: clean: {} points in {:.1} s ({:.0} points/s): {} outliers ({mode}), {} moved \
          ({passes}), {} written; radius {:.6} ({}), {} tile(s), {} worker(s){}",
@@ -329,6 +390,62 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         )),
     );
     Ok(())
+}
+
+/// What the airborne rules left undenoised, for the summary line (empty for an object scan or where nothing was
+/// denoised).
+fn left_alone(report: &Report) -> String {
+    let noise = |v: Option<f64>| v.map_or("reads noise-free".to_string(), |m| format!("noise {:.0} cm", 100.0 * m));
+    match &report.airborne {
+        Some(a) if report.iterations > 0 => format!(
+            "surfaces: ground {}, others {}; not denoised: {} by class, {} by returns, {} by geometry \
+             (vegetation), {} by the fit{}",
+            noise(a.ground_noise),
+            noise(a.other_surface_noise),
+            a.left_by_class,
+            a.left_by_returns,
+            a.left_by_geometry,
+            a.left_by_fit,
+            if a.classified { "" } else { "; the file is unclassified" }
+        ),
+        Some(_) => "airborne tile, not denoised".into(),
+        None => String::new(),
+    }
+}
+
+/// The airborne noise tests of the `--als-*` flags.
+fn als_noise(args: &CleanArgs) -> Result<pointclean_pipeline::airborne::AlsNoise> {
+    for (flag, v) in [
+        ("--als-column", args.als_column),
+        ("--als-high-column", args.als_high_column),
+        ("--als-low-gap", args.als_low_gap),
+        ("--als-high-gap", args.als_high_gap),
+        ("--als-cluster-radius", args.als_cluster_radius),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("{flag} {v}: must be a positive length in metres");
+        }
+    }
+    if args.als_cluster == 0 {
+        bail!("--als-cluster 0: a cluster holds at least one point");
+    }
+    Ok(pointclean_pipeline::airborne::AlsNoise {
+        column: args.als_column,
+        high_column: args.als_high_column,
+        low_gap: args.als_low_gap,
+        high_gap: args.als_high_gap,
+        cluster: args.als_cluster,
+        cluster_radius: args.als_cluster_radius,
+        ..Default::default()
+    })
+}
+
+/// `--metres-per-unit`: positive and finite.
+fn check_metres_per_unit(v: Option<f64>) -> Result<Option<f64>> {
+    match v {
+        Some(m) if !(m.is_finite() && m > 0.0) => bail!("--metres-per-unit {m}: must be a positive length"),
+        _ => Ok(v),
+    }
 }
 
 /// The outlier stage's geometric tests, as `clean` and `bench quality` take them; `None`: the default.

@@ -16,6 +16,7 @@ macro_rules! println {
     }};
 }
 
+mod airborne;
 mod clean;
 mod convert;
 mod evaluate;
@@ -114,6 +115,14 @@ enum Command {
         /// Seed: the same seed gives the same file.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Airborne noise instead, into a real LAS/LAZ tile: this fraction of its points planted (half 1–40 m
+        /// under the local ground, half 5–150 m over the local top, a third in clusters of 2–4), as single
+        /// returns of the tile's unclassified class; every real record is kept; --labels marks the planted ones.
+        #[arg(long)]
+        als: Option<f64>,
+        /// With --als: metres per file unit [default: the CRS's, else 1].
+        #[arg(long)]
+        metres_per_unit: Option<f64>,
     },
     /// Compare a cleaned cloud with its clean reference: Chamfer, RMSD, point-to-mesh, outlier precision/recall/F1/F2.
     Eval(evaluate::EvalOptions),
@@ -143,6 +152,9 @@ enum BenchCommand {
     Throughput(throughput::ThroughputOptions),
     /// Chamfer after 0, 0.5, 1, … passes against the median noise estimate: the pass schedule's calibration.
     Passes(passes::PassesOptions),
+    /// Airborne tiles: noise classed, points moved and canopy change on clean tiles, recall and false positives on
+    /// planted copies beside the classic filters, ground denoising; Markdown, CSV and pictures.
+    Als(airborne::BenchAlsOptions),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -212,7 +224,23 @@ fn main() -> ExitCode {
             labels,
             outlier_class,
             seed,
+            als,
+            metres_per_unit,
         } => {
+            if let Some(rate) = als {
+                let model = pointclean_eval::als::AlsNoiseModel {
+                    rate,
+                    seed,
+                    ..Default::default()
+                };
+                return finish(airborne::corrupt(
+                    &input,
+                    &output,
+                    labels.as_deref(),
+                    &model,
+                    metres_per_unit,
+                ));
+            }
             let options = evaluate::CorruptOptions {
                 noise,
                 outliers,
@@ -240,7 +268,15 @@ fn main() -> ExitCode {
         Command::Bench {
             what: BenchCommand::Passes(options),
         } => passes::run(&options),
+        Command::Bench {
+            what: BenchCommand::Als(options),
+        } => airborne::bench(&options),
     };
+    finish(result)
+}
+
+/// The exit status of a command's result; an error is printed as one line.
+fn finish(result: anyhow::Result<()>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e)

@@ -30,6 +30,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod als;
 pub mod baselines;
 pub mod corrupt;
 use pointclean_spatial::linalg;

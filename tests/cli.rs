@@ -38,7 +38,8 @@ fn clean_with_report(input: &Path, output: &Path, dir: &Path, flags: &[&str]) ->
 
 /// The JSON report of `clean INPUT --no-denoise EXTRA…` (outliers only), written into `dir`.
 fn outlier_report(input: &Path, dir: &Path, extra: &[&str]) -> serde_json::Value {
-    let mut flags = vec!["--no-denoise"];
+    // The networks' outlier stage: the generated LAS tiles are classified, which would take the airborne path.
+    let mut flags = vec!["--no-denoise", "--airborne", "off"];
     flags.extend_from_slice(extra);
     clean_with_report(input, &dir.join("cleaned.las"), dir, &flags).1
 }
@@ -80,10 +81,10 @@ fn info_describes_the_sample_in_text_and_json() {
     let text = String::from_utf8(o.stdout).unwrap();
     for needle in [
         "LAZ 1.2, point format 3",
-        "points:      1000",
+        "points:      3619",
         "scale:       0.01 0.01 0.01",
         "gps_time (double)",
-        "classes:     2:",
+        "classes:     1:8 2:2370 5:1031 6:210",
     ] {
         assert!(text.contains(needle), "{needle:?} not in\n{text}");
     }
@@ -91,12 +92,12 @@ fn info_describes_the_sample_in_text_and_json() {
     assert!(o.status.success());
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let r = &v[0];
-    assert_eq!(r["points"], 1000);
+    assert_eq!(r["points"], 3619);
     assert_eq!(r["point_format"], 3);
     assert_eq!(r["version"], "1.2");
     let classes = r["classification"].as_object().unwrap();
     let total: u64 = classes.values().map(|c| c.as_u64().unwrap()).sum();
-    assert_eq!(total, 1000);
+    assert_eq!(total, 3619);
     assert!(r["bbox"][0][0].as_f64().unwrap() >= 500_000.0);
 }
 
@@ -720,9 +721,13 @@ fn clean_runs_on_the_sample_with_the_default_model_and_reports() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let err = stderr(&o);
-    // The sample is a clean tile: it reads noise-free and is not denoised, which the summary says.
+    // The sample is a small airborne tile: its planted noise is classified, its noisy ground and roof are
+    // denoised, its trees left alone, and the summary says so.
     assert!(
-        err.contains("points/s") && err.contains("1000 points") && err.contains("0 moved (not denoised: "),
+        err.contains("points/s")
+            && err.contains("3619 points")
+            && err.contains("8 outliers (airborne: 4 low, 4 high; classified 7)")
+            && err.contains("not denoised: 1039 by class"),
         "summary: {err}"
     );
     assert!(
@@ -730,20 +735,30 @@ fn clean_runs_on_the_sample_with_the_default_model_and_reports() {
         "the default model is a trained one: {err}"
     );
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-    assert_eq!(r["points_in"], 1000);
-    assert_eq!(r["points_out"], 1000, "classify mode writes every point");
+    assert_eq!(r["points_in"], 3619);
+    assert_eq!(r["points_out"], 3619, "classify mode writes every point");
     assert_eq!(r["outlier_mode"], "classify");
     assert!(r["radius"].as_f64().unwrap() > 0.0);
     let outlier_radius = r["outlier_radius"].as_f64().unwrap();
     assert!(outlier_radius > 0.0 && outlier_radius <= r["radius"].as_f64().unwrap());
-    assert!(r["noise_free_share"].as_f64().unwrap() >= 0.1);
+    let a = &r["airborne"];
+    assert_eq!((a["low_noise"].as_u64(), a["high_noise"].as_u64()), (Some(4), Some(4)));
     assert_eq!(
-        (r["iterations"].as_u64(), r["mean_passes"].as_f64()),
-        (Some(0), Some(0.0))
+        a["left_by_class"], 1039,
+        "the trees (class 5) and the eight noise points (class 1)"
     );
+    assert!(
+        a["ground_noise"].as_f64().unwrap() > 0.1,
+        "the noisy ground passes the gate: {a}"
+    );
+    assert!(r["moved"].as_u64().unwrap() > 2000, "ground and roof denoised");
     let o = run(&["info", out.to_str().unwrap()]);
     assert!(o.status.success());
-    assert!(String::from_utf8_lossy(&o.stdout).contains("1000"));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("3619") && text.contains(" 7:8"),
+        "the eight noise points are class 7: {text}"
+    );
 }
 
 #[test]
@@ -1153,4 +1168,92 @@ fn a_cloud_crowded_with_outliers_gets_the_spacing_test_and_a_clean_one_does_not(
         assert_one_line_error(&run(&args), needle);
         assert!(!out.exists());
     }
+}
+
+#[test]
+fn corrupt_als_plants_labelled_noise_and_keeps_every_real_record() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sample = repo().join("tests/data/sample_scan.laz");
+    let out = tmp.path().join("planted.laz");
+    let labels = tmp.path().join("labels.txt");
+    let args = [
+        "corrupt",
+        sample.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--als",
+        "0.002",
+    ];
+    let o = run(&[&args[..], &["--labels", labels.to_str().unwrap(), "--seed", "4"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&labels).unwrap();
+    let flags: Vec<&str> = text.lines().collect();
+    assert_eq!(flags.len(), 3619 + 7, "one label per point: 0.2 % of 3619 planted");
+    assert!(flags[..3619].iter().all(|&l| l == "0") && flags[3619..].iter().all(|&l| l == "1"));
+    let v = |path: &Path| -> serde_json::Value {
+        let o = run(&["info", "--json", path.to_str().unwrap()]);
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()[0].clone()
+    };
+    let (before, after) = (v(&sample), v(&out));
+    assert_eq!(after["points"], 3619 + 7);
+    assert_eq!(
+        after["classification"]["1"].as_u64(),
+        Some(8 + 7),
+        "planted as unclassified"
+    );
+    assert_eq!(after["classification"]["5"], before["classification"]["5"]);
+    // The defaults find what was planted.
+    let cleaned = tmp.path().join("cleaned.laz");
+    let o = run(&["clean", out.to_str().unwrap(), "-o", cleaned.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (info, all) = pointclean_io::read_all(&cleaned).unwrap();
+    let cols = pointclean_io::columns(&info, &all).unwrap();
+    let class = &cols[info.schema.find("classification").unwrap()];
+    let found = (3619..class.len()).filter(|&i| class[i] == 7.0).count();
+    let others = (0..3619).filter(|&i| class[i] == 7.0).count();
+    assert!(
+        found == 7 && others == 8,
+        "{found} of 7 planted found, {others} others (the sample's own 8)"
+    );
+    // Refusals: not LAS, or the input itself.
+    let xyz = tmp.path().join("a.xyz");
+    std::fs::write(&xyz, "0 0 0\n1 0 0\n0 1 0\n").unwrap();
+    let o = run(&[
+        "corrupt",
+        xyz.to_str().unwrap(),
+        "-o",
+        tmp.path().join("b.las").to_str().unwrap(),
+        "--als",
+        "0.1",
+    ]);
+    assert_one_line_error(&o, "LAS/LAZ tiles only");
+}
+
+#[test]
+fn bench_als_writes_its_table_and_pictures() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sample = repo().join("tests/data/sample_scan.laz");
+    let out = tmp.path().join("bench");
+    let o = run(&[
+        "bench",
+        "als",
+        sample.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--rate",
+        "0.002",
+        "--skip-baselines",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("als.csv")).unwrap();
+    let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(row[0], "sample_scan.laz");
+    assert_eq!(row[1], "3619");
+    let recall: f64 = row[10].parse().unwrap();
+    assert!(recall >= 0.95, "{csv}");
+    assert!(std::fs::read_to_string(out.join("als.md"))
+        .unwrap()
+        .contains("| sample_scan.laz | 3619 |"));
+    let png = std::fs::read(out.join("als/sample_scan.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
 }

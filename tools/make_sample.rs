@@ -1,11 +1,9 @@
-//! Writes the README's sample scan: `cargo run -p pointclean-io --example make_sample -- tests/data/sample_scan.laz`.
+//! Writes the README's sample airborne tile (ground, a roof, trees, a little noise): `cargo run -p pointclean-io --example make_sample -- tests/data/sample_scan.laz`.
 //! The file is committed; a CLI test checks that this program still reproduces it byte for byte.
 
 #[path = "synthetic.rs"]
 mod synthetic;
 
-/// Points in the shipped sample.
-const SAMPLE_POINTS: usize = 1000;
 /// Seed of the shipped sample.
 const SAMPLE_SEED: u64 = 2026;
 
@@ -13,6 +11,8 @@ fn main() {
     let out = std::env::args()
         .nth(1)
         .unwrap_or_else(|| "tests/data/sample_scan.laz".into());
-    synthetic::write_scan(std::path::Path::new(&out), SAMPLE_POINTS, SAMPLE_SEED);
-    eprintln!("wrote {SAMPLE_POINTS} points to {out}");
+    let points = synthetic::airborne_sample_points(SAMPLE_SEED);
+    let n = points.len();
+    synthetic::write_points(std::path::Path::new(&out), points);
+    eprintln!("wrote {n} points to {out}");
 }

@@ -114,3 +114,78 @@ pub fn write_points(path: &Path, points: impl IntoIterator<Item = las::Point>) {
     }
     writer.close().expect("close scan file");
 }
+
+/// The README's sample: a small classified airborne tile (16 m × 16 m, ~2,600 points) with noisy ground (class 2,
+/// σ 12 cm), a flat roof (class 6), four trees whose pulses return two or three times (crown, inside the crown,
+/// the ground under it; class 5 above the ground), and eight noise points of class 1: four 3–12 m under the ground,
+/// four 15–40 m over the top.
+pub fn airborne_sample_points(seed: u64) -> Vec<las::Point> {
+    let mut rng = Rng::new(seed);
+    let side = 16.0;
+    let (ox, oy) = (500_000.0, 4_100_000.0);
+    let ground = |x: f64, y: f64| 100.0 + 0.6 * (x * 0.3).sin() + 0.4 * (y * 0.25).cos();
+    let roof = |x: f64, y: f64| (1.5..6.5).contains(&x) && (9.0..14.5).contains(&y);
+    let trees = [(10.0, 4.0, 9.0), (13.0, 8.0, 11.0), (11.5, 12.5, 8.0), (4.0, 4.0, 10.0)];
+    let gauss = |rng: &mut Rng| {
+        // Box–Muller.
+        let (u, v) = (rng.uniform().max(1e-12), rng.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let mut pts = Vec::new();
+    let mut push = |x: f64, y: f64, z: f64, class: u8, r: u8, n: u8, t: usize| {
+        let q = |v: f64| (v * 100.0).round() / 100.0;
+        pts.push(las::Point {
+            x: q(ox + x),
+            y: q(oy + y),
+            z: q(z),
+            intensity: 200 + (t % 300) as u16,
+            return_number: r,
+            number_of_returns: n,
+            classification: las::point::Classification::new(class).expect("valid class"),
+            scan_angle: 5.0,
+            point_source_id: 7,
+            gps_time: Some(300_000.0 + t as f64 * 1e-5),
+            color: Some(las::Color {
+                red: 30_000,
+                green: 30_000,
+                blue: 30_000,
+            }),
+            ..Default::default()
+        });
+    };
+    let mut t = 0;
+    for _ in 0..1900 {
+        let (x, y) = (rng.uniform() * side, rng.uniform() * side);
+        t += 1;
+        if roof(x, y) {
+            push(x, y, ground(4.0, 11.75) + 6.0 + 0.12 * gauss(&mut rng), 6, 1, 1, t);
+        } else {
+            push(x, y, ground(x, y) + 0.12 * gauss(&mut rng), 2, 1, 1, t);
+        }
+    }
+    for &(cx, cy, h) in &trees {
+        for _ in 0..170 {
+            let (a, d) = (rng.uniform() * std::f64::consts::TAU, 2.5 * rng.uniform().sqrt());
+            let (x, y) = (cx + d * a.cos(), cy + d * a.sin());
+            let top = ground(x, y) + h - 1.5 * (d / 2.5).powi(2);
+            let returns = 2 + (rng.next_u64() % 2) as u8;
+            t += 1;
+            push(x, y, top + 0.1 * gauss(&mut rng), 5, 1, returns, t);
+            if returns == 3 {
+                push(x, y, top - 1.0 - 3.0 * rng.uniform(), 5, 2, 3, t);
+            }
+            push(x, y, ground(x, y) + 0.12 * gauss(&mut rng), 2, returns, returns, t);
+        }
+    }
+    for k in 0..8 {
+        let (x, y) = (1.0 + rng.uniform() * (side - 2.0), 1.0 + rng.uniform() * (side - 2.0));
+        t += 1;
+        let z = if k % 2 == 0 {
+            ground(x, y) - 3.0 - 9.0 * rng.uniform()
+        } else {
+            ground(x, y) + 20.0 + 15.0 + 25.0 * rng.uniform()
+        };
+        push(x, y, z, 1, 1, 1, t);
+    }
+    pts
+}

@@ -9,7 +9,6 @@ use pointclean_eval::als::{self, AlsNoiseModel};
 use pointclean_eval::{baselines, metrics};
 use pointclean_io::{edit, Attributes, PointChunk, SourceInfo};
 use pointclean_model::Stage;
-use pointclean_pipeline::airborne::AlsNoise;
 use pointclean_pipeline::{models, CleanOptions, Networks, Report, NOISE_CLASSES};
 use serde::Serialize;
 
@@ -164,18 +163,9 @@ pub struct BenchAlsOptions {
     /// Skip the classic filters' parameter sweeps (faster; their columns stay empty).
     #[arg(long)]
     pub skip_baselines: bool,
-    /// The airborne noise tests' low column, metres (to compare settings).
-    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_COLUMN)]
-    pub als_column: f64,
-    /// Their high column, metres.
-    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_HIGH_COLUMN)]
-    pub als_high_column: f64,
-    /// Their low band, metres.
-    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_LOW_GAP)]
-    pub als_low_gap: f64,
-    /// Their high band, metres.
-    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_HIGH_GAP)]
-    pub als_high_gap: f64,
+    /// The airborne noise tests (to compare settings).
+    #[command(flatten)]
+    pub als: crate::clean::AlsArgs,
 }
 
 /// One tile's row of the table.
@@ -240,13 +230,7 @@ fn clean_defaults(input: &Path, output: &Path, o: &BenchAlsOptions) -> Result<Re
     };
     let options = CleanOptions {
         threads: o.threads,
-        als: AlsNoise {
-            column: o.als_column,
-            high_column: o.als_high_column,
-            low_gap: o.als_low_gap,
-            high_gap: o.als_high_gap,
-            ..AlsNoise::default()
-        },
+        als: o.als.noise()?,
         ..CleanOptions::default()
     };
     Ok(pointclean_pipeline::clean_file(

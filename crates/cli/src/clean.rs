@@ -139,26 +139,8 @@ pub struct CleanArgs {
     /// else 1]
     #[arg(long)]
     pub metres_per_unit: Option<f64>,
-    /// Airborne noise tests: radius of a point's vertical column for the low test, metres.
-    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_COLUMN)]
-    pub als_column: f64,
-    /// Airborne noise tests: radius of a point's vertical column for the high test, metres.
-    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_HIGH_COLUMN)]
-    pub als_high_column: f64,
-    /// Airborne noise tests: a low point is alone (but for its cluster) within this many metres of its height,
-    /// with the survey above.
-    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_LOW_GAP)]
-    pub als_low_gap: f64,
-    /// Airborne noise tests: a high point is alone within this many metres of its height, with the survey below.
-    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_HIGH_GAP)]
-    pub als_high_gap: f64,
-    /// Airborne noise tests: the most points one cluster of noise holds.
-    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_CLUSTER)]
-    pub als_cluster: usize,
-    /// Airborne noise tests: metres within which a high point's company in its band must lie (a cluster; beyond
-    /// it, structure such as a tree's spire).
-    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_CLUSTER_RADIUS)]
-    pub als_cluster_radius: f64,
+    #[command(flatten)]
+    pub als: AlsArgs,
     /// Write counts, radius, tiles, per-stage seconds, points/s and peak memory as JSON.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -298,7 +280,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         },
         denoise_classes: args.denoise_classes.clone(),
         metres_per_unit: check_metres_per_unit(args.metres_per_unit)?,
-        als: als_noise(args)?,
+        als: args.als.noise()?,
         ..CleanOptions::default()
     };
     let networks = Networks {
@@ -413,31 +395,58 @@ fn left_alone(report: &Report) -> String {
     }
 }
 
-/// The airborne noise tests of the `--als-*` flags.
-fn als_noise(args: &CleanArgs) -> Result<pointclean_pipeline::airborne::AlsNoise> {
-    for (flag, v) in [
-        ("--als-column", args.als_column),
-        ("--als-high-column", args.als_high_column),
-        ("--als-low-gap", args.als_low_gap),
-        ("--als-high-gap", args.als_high_gap),
-        ("--als-cluster-radius", args.als_cluster_radius),
-    ] {
-        if !(v.is_finite() && v > 0.0) {
-            bail!("{flag} {v}: must be a positive length in metres");
+/// The airborne noise tests' flags, as `clean` and `bench als` take them.
+#[derive(Args, Debug, Clone)]
+pub struct AlsArgs {
+    /// Airborne noise tests: radius of a point's vertical column for the low test, metres.
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_COLUMN)]
+    pub als_column: f64,
+    /// Airborne noise tests: radius of a point's vertical column for the high test, metres.
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_HIGH_COLUMN)]
+    pub als_high_column: f64,
+    /// Airborne noise tests: a low point is alone (but for its cluster) within this many metres of its height,
+    /// with the survey above.
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_LOW_GAP)]
+    pub als_low_gap: f64,
+    /// Airborne noise tests: a high point is alone within this many metres of its height, with the survey below.
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_HIGH_GAP)]
+    pub als_high_gap: f64,
+    /// Airborne noise tests: the most points one cluster of noise holds.
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_CLUSTER)]
+    pub als_cluster: usize,
+    /// Airborne noise tests: metres within which a high point's company in its band must lie (a cluster; beyond
+    /// it, structure such as a tree's spire).
+    #[arg(long, default_value_t = pointclean_pipeline::airborne::ALS_CLUSTER_RADIUS)]
+    pub als_cluster_radius: f64,
+}
+
+impl AlsArgs {
+    /// The noise tests these flags describe (the file's unit is set by the run).
+    pub fn noise(&self) -> Result<pointclean_pipeline::airborne::AlsNoise> {
+        for (flag, v) in [
+            ("--als-column", self.als_column),
+            ("--als-high-column", self.als_high_column),
+            ("--als-low-gap", self.als_low_gap),
+            ("--als-high-gap", self.als_high_gap),
+            ("--als-cluster-radius", self.als_cluster_radius),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("{flag} {v}: must be a positive length in metres");
+            }
         }
+        if self.als_cluster == 0 {
+            bail!("--als-cluster 0: a cluster holds at least one point");
+        }
+        Ok(pointclean_pipeline::airborne::AlsNoise {
+            column: self.als_column,
+            high_column: self.als_high_column,
+            low_gap: self.als_low_gap,
+            high_gap: self.als_high_gap,
+            cluster: self.als_cluster,
+            cluster_radius: self.als_cluster_radius,
+            ..Default::default()
+        })
     }
-    if args.als_cluster == 0 {
-        bail!("--als-cluster 0: a cluster holds at least one point");
-    }
-    Ok(pointclean_pipeline::airborne::AlsNoise {
-        column: args.als_column,
-        high_column: args.als_high_column,
-        low_gap: args.als_low_gap,
-        high_gap: args.als_high_gap,
-        cluster: args.als_cluster,
-        cluster_radius: args.als_cluster_radius,
-        ..Default::default()
-    })
 }
 
 /// `--metres-per-unit`: positive and finite.

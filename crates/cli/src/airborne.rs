@@ -219,15 +219,9 @@ fn tiles(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// The defaults of `pointclean clean` on `input` → `output` (embedded models, `o.threads`, the noise tests of
+/// The defaults of `pointclean clean` on `input` → `output` with `networks` (`o.threads`, the noise tests of
 /// `o`'s `--als-*` flags).
-fn clean_defaults(input: &Path, output: &Path, o: &BenchAlsOptions) -> Result<Report> {
-    let outliers = models::network("default", Stage::Outliers)?;
-    let denoise = models::network("default", Stage::Denoise)?;
-    let networks = Networks {
-        outliers: Some(&outliers),
-        denoise: Some(&denoise),
-    };
+fn clean_defaults(input: &Path, output: &Path, o: &BenchAlsOptions, networks: &Networks) -> Result<Report> {
     let options = CleanOptions {
         threads: o.threads,
         als: o.als.noise()?,
@@ -236,7 +230,7 @@ fn clean_defaults(input: &Path, output: &Path, o: &BenchAlsOptions) -> Result<Re
     Ok(pointclean_pipeline::clean_file(
         input,
         output,
-        &networks,
+        networks,
         &options,
         &|_| {},
     )?)
@@ -328,7 +322,14 @@ fn planted_figures(planted: &Tile, cleaned: &Tile, truth: &[bool], m: f64, o: &B
 
 /// Ground with 10 cm of Gaussian noise along z: mean |Δz| of the noisy copy, of the defaults' output and of
 /// the best of our jets (24, 64, 128 neighbours) fitted to the ground points alone, in cm.
-fn ground_figures(tile: &Tile, scratch: &Path, m: f64, o: &BenchAlsOptions, row: &mut Row) -> Result<()> {
+fn ground_figures(
+    tile: &Tile,
+    scratch: &Path,
+    m: f64,
+    o: &BenchAlsOptions,
+    nets: &Networks,
+    row: &mut Row,
+) -> Result<()> {
     let ground: Vec<usize> = (0..tile.chunk.len()).filter(|&i| tile.class[i] == 2).collect();
     if ground.len() < 200 {
         return Ok(());
@@ -345,7 +346,7 @@ fn ground_figures(tile: &Tile, scratch: &Path, m: f64, o: &BenchAlsOptions, row:
     sink.write_chunk(&chunk)?;
     sink.finish()?;
     let out = scratch.join("ground-cleaned.laz");
-    clean_defaults(&noisy, &out, o)?;
+    clean_defaults(&noisy, &out, o, nets)?;
     let cleaned = read_tile(&out)?;
     let dz = |xyz: &dyn Fn(usize) -> f64| {
         100.0
@@ -405,7 +406,7 @@ fn picture(planted: &Tile, truth: &[bool], cleaned: &Tile, m: f64, path: &Path) 
     als::top_view(&panels, 0.5 / m, path).with_context(|| format!("{}", path.display()))
 }
 
-fn bench_one(file: &Path, o: &BenchAlsOptions, scratch: &Path) -> Result<Row> {
+fn bench_one(file: &Path, o: &BenchAlsOptions, nets: &Networks, scratch: &Path) -> Result<Row> {
     let name = file
         .file_name()
         .map_or(String::new(), |n| n.to_string_lossy().into_owned());
@@ -419,7 +420,7 @@ fn bench_one(file: &Path, o: &BenchAlsOptions, scratch: &Path) -> Result<Row> {
     };
     let out = scratch.join("cleaned.laz");
     let t = Instant::now();
-    let report = clean_defaults(file, &out, o)?;
+    let report = clean_defaults(file, &out, o, nets)?;
     row.seconds = t.elapsed().as_secs_f64();
     row.points_per_second = report.points_per_second;
     row.peak_rss_mib = report.peak_rss_bytes.unwrap_or(0) as f64 / (1 << 20) as f64;
@@ -434,7 +435,7 @@ fn bench_one(file: &Path, o: &BenchAlsOptions, scratch: &Path) -> Result<Row> {
     let truth = write_planted(&tile, &als::plant(&tile.chunk.xyz, &model), &planted_path)?;
     let planted = read_tile(&planted_path)?;
     let out = scratch.join("planted-cleaned.laz");
-    clean_defaults(&planted_path, &out, o)?;
+    clean_defaults(&planted_path, &out, o, nets)?;
     let cleaned = read_tile(&out)?;
     planted_figures(&planted, &cleaned, &truth, m, o, &mut row);
     let stem = name.split('.').next().unwrap_or("tile");
@@ -445,7 +446,7 @@ fn bench_one(file: &Path, o: &BenchAlsOptions, scratch: &Path) -> Result<Row> {
         m,
         &o.out.join("als").join(format!("{stem}.png")),
     )?;
-    ground_figures(&tile, scratch, m, o, &mut row)?;
+    ground_figures(&tile, scratch, m, o, nets, &mut row)?;
     Ok(row)
 }
 
@@ -454,9 +455,16 @@ pub fn bench(o: &BenchAlsOptions) -> Result<()> {
     let files = tiles(&o.inputs)?;
     std::fs::create_dir_all(o.out.join("als")).with_context(|| format!("{}", o.out.display()))?;
     let scratch = tempfile::tempdir().context("scratch directory")?;
+    // The embedded networks, loaded once (an airborne tile reads neither, but a run names both stages).
+    let outliers = models::network("default", Stage::Outliers)?;
+    let denoise = models::network("default", Stage::Denoise)?;
+    let nets = Networks {
+        outliers: Some(&outliers),
+        denoise: Some(&denoise),
+    };
     let mut rows = Vec::new();
     for f in &files {
-        rows.push(bench_one(f, o, scratch.path()).with_context(|| format!("{}", f.display()))?);
+        rows.push(bench_one(f, o, &nets, scratch.path()).with_context(|| format!("{}", f.display()))?);
     }
     write_tables(&rows, o)?;
     for r in &rows {

@@ -17,6 +17,7 @@
 use pointclean_spatial::linalg::{covariance, sym_eigen3};
 use pointclean_spatial::{Cloud, Near, Neighbour};
 
+use crate::error::Result;
 use crate::height_fit::SurfaceFit;
 use crate::tile::{par_map, Cleaned, Networks, Settings, TileInput, TileStats};
 use crate::Cancel;
@@ -397,6 +398,18 @@ pub struct AirborneCounts {
     pub left_by_fit: usize,
 }
 
+impl AirborneCounts {
+    /// Adds `o`'s counts.
+    pub fn add(&mut self, o: &AirborneCounts) {
+        self.low += o.low;
+        self.high += o.high;
+        self.left_by_class += o.left_by_class;
+        self.left_by_returns += o.left_by_returns;
+        self.left_by_geometry += o.left_by_geometry;
+        self.left_by_fit += o.left_by_fit;
+    }
+}
+
 /// How a run treats an airborne tile ([`Settings::airborne`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Airborne {
@@ -502,8 +515,7 @@ pub(crate) fn clean_tile(
     s: &Settings,
     a: &Airborne,
     cancel: &Cancel,
-) -> (Cleaned, TileStats) {
-    let _ = cancel;
+) -> Result<(Cleaned, TileStats)> {
     let n = tile.xyz.len();
     let r = s.radius;
     let eps = 1e-9 * r;
@@ -541,6 +553,7 @@ pub(crate) fn clean_tile(
         }
     }
     let mut pos = tile.xyz[..tile.core].to_vec();
+    cancel.check()?;
     if denoise {
         let surface = surface_points(tile, tags, margin, r, s.threads, &mut stats.airborne);
         for g in 0..2 {
@@ -573,16 +586,15 @@ pub(crate) fn clean_tile(
         }
     }
     stats.neighbour_seconds += t.elapsed().as_secs_f64();
-    stats.flagged_network = 0;
     outlier.truncate(tile.core);
-    (
+    Ok((
         Cleaned {
             xyz: pos,
             score,
             outlier,
         },
         stats,
-    )
+    ))
 }
 
 /// The points of a tile that may be denoised: those within `margin` of the core whose role allows it, a

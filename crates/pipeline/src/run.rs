@@ -404,9 +404,11 @@ impl Windows {
     }
 }
 
-/// The description of `path` (its header), without reading its points.
-fn info_of(path: &Path) -> Result<SourceInfo> {
-    Ok(pointclean_io::open(path)?.info().clone())
+/// The class and returns of each point of `chunk`; `None` for a source that is not LAS.
+fn records(info: &SourceInfo, chunk: &PointChunk) -> Option<Vec<Record>> {
+    let returns = edit::returns(chunk)?;
+    let classes = edit::classification(info, chunk)?;
+    Some(classes.into_iter().zip(returns).collect())
 }
 
 /// What the records of a file say about it, gathered while scanning: the classes seen, whether any pulse has
@@ -433,14 +435,13 @@ impl RecordFacts {
         if !wanted {
             return None;
         }
-        let returns = edit::returns(chunk)?;
-        let classes = edit::classification(info, chunk)?;
+        let records = records(info, chunk)?;
         self.las = true;
-        for (&c, r) in classes.iter().zip(&returns) {
+        for &(c, r) in &records {
             self.classes[c as usize] = true;
             self.multi_return |= r[1] > 1;
         }
-        Some(classes.into_iter().zip(returns).collect())
+        Some(records)
     }
 
     /// Some point has a class that says what it hit.
@@ -531,7 +532,7 @@ pub fn clean_file(
     let mut sample_records: Vec<Record> = Vec::new();
     let mut facts = RecordFacts::default();
     // Full-density windows of the file, where the surfaces' noise is read (a thinned sample reads sparser ones).
-    let windows = Windows::of(&info_of(input)?, options.airborne != AirborneMode::Off);
+    let mut windows: Option<Option<Windows>> = None;
     let mut window_points: Vec<([f64; 3], Record)> = Vec::new();
     let mut stride = 1u64;
     const SAMPLE: usize = 200_000;
@@ -542,6 +543,7 @@ pub fn clean_file(
     let info = stream(input, options.chunk_points, cancel, |info, chunk| {
         let skip = skipped(info, chunk, options.skip_classified);
         let records = facts.read(info, chunk, options.airborne != AirborneMode::Off);
+        let windows = windows.get_or_insert_with(|| Windows::of(info, options.airborne != AirborneMode::Off));
         for (i, p) in chunk.xyz.iter().enumerate() {
             if skip[i] {
                 skipped_count += 1;
@@ -551,7 +553,7 @@ pub fn clean_file(
                 Some(b) => b.extend(*p),
                 None => bounds = Bounds::of([*p]),
             }
-            if let (Some(w), Some(r)) = (&windows, &records) {
+            if let (Some(w), Some(r)) = (&*windows, &records) {
                 if w.holds(p) && window_points.len() < WINDOW_POINTS {
                     window_points.push((*p, r[i]));
                 }
@@ -781,10 +783,9 @@ pub fn clean_file(
         let mut idx = Vec::new();
         let mut pts = Vec::new();
         let mut tags = Vec::new();
-        let mut facts = RecordFacts::default();
         stream(input, options.chunk_points, cancel, |info, chunk| {
             let skip = skipped(info, chunk, options.skip_classified);
-            let records = rules.as_ref().and_then(|_| facts.read(info, chunk, true));
+            let records = rules.as_ref().and_then(|_| records(info, chunk));
             idx.clear();
             pts.clear();
             tags.clear();

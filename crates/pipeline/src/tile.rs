@@ -809,12 +809,7 @@ impl TileStats {
         self.flagged_isolation += o.flagged_isolation;
         self.flagged_off_surface += o.flagged_off_surface;
         self.flagged_spacing += o.flagged_spacing;
-        let (a, b) = (&mut self.airborne, &o.airborne);
-        a.low += b.low;
-        a.high += b.high;
-        a.left_by_class += b.left_by_class;
-        a.left_by_returns += b.left_by_returns;
-        a.left_by_geometry += b.left_by_geometry;
+        self.airborne.add(&o.airborne);
     }
 }
 
@@ -916,7 +911,7 @@ pub fn clean_tile(
     cancel: &Cancel,
 ) -> Result<(Cleaned, TileStats)> {
     if let Some(a) = &s.airborne {
-        return Ok(airborne::clean_tile(tile, networks, s, a, cancel));
+        return airborne::clean_tile(tile, networks, s, a, cancel);
     }
     let n = tile.xyz.len();
     let r = s.radius;

@@ -42,7 +42,8 @@ pub mod role {
     /// Set beside the role on points of classes the producer gave (not 0, 1, 7 or 18): the noise tests leave
     /// them alone (a classed wire or roof is the producer's verdict that it is real).
     pub const PRODUCER: u8 = 0x80;
-    /// Set beside [`SURFACE`] on ground (class 2): ground and the other surfaces are fitted apart.
+    /// Set on ground (class 2) of a classified file: ground and the other surfaces are fitted apart, and nothing
+    /// above the producer's ground is low noise.
     pub const GROUND: u8 = 0x40;
 
     /// The role without the producer and ground bits.
@@ -86,10 +87,11 @@ impl RoleRules {
             0
         };
         let role = if self.classified {
+            let ground = if class == 2 { role::GROUND } else { 0 };
             if self.surface_classes.contains(&class) {
-                role::SURFACE | if class == 2 { role::GROUND } else { 0 }
+                role::SURFACE | ground
             } else {
-                role::OTHER_CLASS
+                role::OTHER_CLASS | ground
             }
         } else {
             let [r, n] = returns;
@@ -192,6 +194,9 @@ pub const ALS_CLUSTER_RADIUS: f64 = 2.0;
 /// [`AlsNoise::support`] by default.
 pub const ALS_SUPPORT: usize = 5;
 
+/// Points and their tags.
+type Tagged<'a> = (&'a [[f64; 3]], &'a [u8]);
+
 /// What the airborne noise tests found for one point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum AlsVerdict {
@@ -225,14 +230,15 @@ impl AlsNoise {
             if !need[i] || tags[i] & role::PRODUCER != 0 {
                 return AlsVerdict::Kept;
             }
-            self.verdict(&grid, xyz, i, [lo, hi], [low_column2, mates2])
+            self.verdict(&grid, (xyz, tags), i, [lo, hi], [low_column2, mates2])
         })
     }
 
     #[allow(clippy::too_many_arguments)]
     /// `bands`: the low and high bands; `squares`: the squared low column radius and cluster radius.
-    fn verdict(&self, grid: &ColumnGrid, xyz: &[[f64; 3]], i: usize, bands: [f64; 2], squares: [f64; 2]) -> AlsVerdict {
+    fn verdict(&self, grid: &ColumnGrid, cloud: Tagged, i: usize, bands: [f64; 2], squares: [f64; 2]) -> AlsVerdict {
         let ([lo, hi], [low_column2, mates2]) = (bands, squares);
+        let (xyz, tags) = cloud;
         let z = xyz[i][2];
         let c = self.cluster.max(1);
         // Others of the column within `lo` of z in height, below that band, above it; the same for `hi` in the
@@ -241,6 +247,7 @@ impl AlsNoise {
         let mut high = Band::default();
         let mut decided = false;
         let mut spire = Vec::new();
+        let mut ground_under = false;
         let (x, y) = (xyz[i][0], xyz[i][1]);
         grid.for_each_within(xyz, i, |j| {
             let q = xyz[j];
@@ -248,6 +255,7 @@ impl AlsNoise {
             let xy2 = (q[0] - x).powi(2) + (q[1] - y).powi(2);
             if xy2 <= low_column2 {
                 low.add(dz, lo);
+                ground_under |= dz <= -lo && tags[j] & role::GROUND != 0;
             }
             high.add(dz, hi);
             // Perhaps a spire under the point: in its band, nearly straight below, beyond a cluster's reach.
@@ -260,17 +268,45 @@ impl AlsNoise {
         });
         if decided {
             AlsVerdict::Kept
-        } else if low.near < c && low.below <= c && low.above >= self.support {
+        } else if low.near < c && low.below <= c && low.above >= self.support && !ground_under {
             AlsVerdict::Low
         } else if high.near < c
             && high.above <= c
             && high.below >= self.support
             && !spire_under(grid, xyz, i, &spire, hi, mates2)
+            && self.apart_above(grid, xyz, i, hi)
         {
             AlsVerdict::High
         } else {
             AlsVerdict::Kept
         }
+    }
+}
+
+impl AlsNoise {
+    /// Is point `i` one of a group of at most [`cluster`](Self::cluster) points that stands apart from the rest of
+    /// its high column, a gap of at least `hi` between any two heights of the group and the survey below it? The
+    /// band around the point's own height may hold company within `hi` that itself runs on down without such a gap
+    /// (the sparse top of a tree: one tip over branches a few metres apart); noise hangs in the air over all of it.
+    fn apart_above(&self, grid: &ColumnGrid, xyz: &[[f64; 3]], i: usize, hi: f64) -> bool {
+        let z = xyz[i][2];
+        let mut heights = vec![z];
+        grid.for_each_within(xyz, i, |j| {
+            heights.push(xyz[j][2]);
+            false
+        });
+        heights.sort_unstable_by(|a, b| b.total_cmp(a));
+        let at = heights.iter().position(|&h| h == z).unwrap_or(0);
+        let mut top = at;
+        while top > 0 && heights[top - 1] - heights[top] < hi {
+            top -= 1;
+        }
+        let mut bottom = at;
+        while bottom + 1 < heights.len() && heights[bottom] - heights[bottom + 1] < hi {
+            bottom += 1;
+        }
+        let c = self.cluster.max(1);
+        bottom - top < c && top <= c && heights.len() - 1 - bottom >= self.support
     }
 }
 
@@ -705,6 +741,51 @@ mod tests {
     }
 
     #[test]
+    fn a_sparse_tree_top_is_not_high_noise_and_a_cluster_over_it_is() {
+        let mut xyz = ground_with_noise();
+        xyz.truncate(xyz.len() - 3);
+        // A crown: a tip at 130 m, then a point every 3.5 m down, each 3 m aside of the one above (beyond a
+        // cluster's reach, so no spire straight under the tip): no 5 m gap from the tip to the ground.
+        let tip = xyz.len();
+        for k in 0..9 {
+            let a = k as f64 * 2.1;
+            xyz.push([10.0 + 3.0 * a.cos(), 10.0 + 3.0 * a.sin(), 130.0 - 3.5 * k as f64]);
+        }
+        xyz[tip] = [10.0, 10.0, 130.0];
+        let n = xyz.len();
+        let v = AlsNoise::default().verdicts(&xyz, &vec![0; n], &vec![true; n], 1);
+        assert!(v[tip..].iter().all(|&x| x == AlsVerdict::Kept), "{:?}", &v[tip..]);
+        // A pair 6 m over the tip stands apart from all of it.
+        xyz.push([10.2, 10.1, 136.0]);
+        xyz.push([10.6, 10.3, 136.5]);
+        let n = xyz.len();
+        let v = AlsNoise::default().verdicts(&xyz, &vec![0; n], &vec![true; n], 1);
+        assert_eq!(&v[n - 2..], &[AlsVerdict::High; 2]);
+        assert!(v[tip..n - 2].iter().all(|&x| x == AlsVerdict::Kept));
+    }
+
+    #[test]
+    fn nothing_over_the_producers_ground_is_low_noise() {
+        // Under a closed canopy 20 m up, a column holds one ground point and an understory point 8 m over it.
+        let mut xyz = Vec::new();
+        for i in 0..12 {
+            for j in 0..12 {
+                xyz.push([i as f64 * 0.5, j as f64 * 0.5, 120.0 + 0.1 * ((i + j) % 3) as f64]);
+            }
+        }
+        xyz.push([3.0, 3.0, 100.0]);
+        xyz.push([3.2, 3.1, 108.0]);
+        let n = xyz.len();
+        let mut tags = vec![role::OTHER_CLASS | role::PRODUCER; n];
+        tags[n - 1] = role::OTHER_CLASS;
+        let v = AlsNoise::default().verdicts(&xyz, &tags, &vec![true; n], 1);
+        assert_eq!(v[n - 1], AlsVerdict::Low, "unclassified ground under it: alone, the survey above");
+        tags[n - 2] = role::OTHER_CLASS | role::GROUND | role::PRODUCER;
+        let v = AlsNoise::default().verdicts(&xyz, &tags, &vec![true; n], 1);
+        assert_eq!(v[n - 1], AlsVerdict::Kept);
+    }
+
+    #[test]
     fn roles_follow_classes_then_returns() {
         let classified = RoleRules {
             classified: true,
@@ -714,6 +795,11 @@ mod tests {
         assert_eq!(role::group(classified.tag(2, [1, 1])), 0);
         assert_eq!(role::group(classified.tag(6, [1, 1])), 1);
         assert_eq!(classified.tag(5, [3, 3]), role::OTHER_CLASS | role::PRODUCER);
+        let no_ground = RoleRules {
+            classified: true,
+            surface_classes: vec![6],
+        };
+        assert_eq!(no_ground.tag(2, [1, 1]), role::OTHER_CLASS | role::GROUND | role::PRODUCER);
         assert_eq!(classified.tag(1, [1, 1]), role::OTHER_CLASS);
         let open = RoleRules {
             classified: false,

@@ -95,8 +95,13 @@ pub fn noisy_scan_iter(n: usize, seed: u64, fraction: f64) -> impl Iterator<Item
 /// Writes `points` as LAS 1.2 point format 3 (LAZ when `path` ends in `.laz`), always the same bytes for the same
 /// points (no creation date).
 pub fn write_points(path: &Path, points: impl IntoIterator<Item = las::Point>) {
+    try_write_points(path, points).expect("write the scan file");
+}
+
+/// [`write_points`], returning the writer's error (for a command writing where its user said).
+pub fn try_write_points(path: &Path, points: impl IntoIterator<Item = las::Point>) -> las::Result<()> {
     let mut builder = las::Builder::from((1, 2));
-    builder.point_format = las::point::Format::new(3).expect("format 3");
+    builder.point_format = las::point::Format::new(3)?;
     builder.point_format.is_compressed = path.extension().is_some_and(|e| e == "laz");
     let t = |offset| las::Transform { scale: 0.01, offset };
     builder.transforms = las::Vector {
@@ -107,12 +112,12 @@ pub fn write_points(path: &Path, points: impl IntoIterator<Item = las::Point>) {
     builder.generating_software = "pointclean synthetic".into();
     builder.system_identifier = "synthetic scan".into();
     builder.date = None;
-    let header = builder.into_header().expect("valid header");
-    let mut writer = las::Writer::from_path(path, header).expect("create scan file");
+    let header = builder.into_header()?;
+    let mut writer = las::Writer::from_path(path, header)?;
     for p in points {
-        writer.write_point(p).expect("write point");
+        writer.write_point(p)?;
     }
-    writer.close().expect("close scan file");
+    writer.close()
 }
 
 /// The README's sample: a small classified airborne tile (16 m × 16 m, ~2,600 points) with noisy ground (class 2,
@@ -188,4 +193,50 @@ pub fn airborne_sample_points(seed: u64) -> Vec<las::Point> {
         push(x, y, z, 1, 1, 1, t);
     }
     pts
+}
+
+/// A LAS 1.2 file (point format 1) of a small scan whose pulses return up to 7 times: every tenth point is
+/// return 6 of 7 and every tenth (the next) return 7 of 7, as real producers write them. The las crate cannot
+/// write such records, so they are written as returns 1 of 1 and their return byte set afterwards.
+pub fn write_high_returns(path: &Path) {
+    let points: Vec<las::Point> = scan_points(2_000, 7)
+        .into_iter()
+        .map(|mut p| {
+            p.return_number = 1;
+            p.number_of_returns = 1;
+            p.gps_time = Some(p.gps_time.unwrap_or(0.0));
+            p.color = None;
+            p
+        })
+        .collect();
+    let mut builder = las::Builder::from((1, 2));
+    builder.point_format = las::point::Format::new(1).expect("format 1");
+    let t = |offset| las::Transform { scale: 0.01, offset };
+    builder.transforms = las::Vector {
+        x: t(500_000.0),
+        y: t(4_100_000.0),
+        z: t(0.0),
+    };
+    builder.date = None;
+    let header = builder.into_header().expect("valid header");
+    let n = points.len();
+    {
+        let mut writer = las::Writer::from_path(path, header).expect("create the file");
+        for p in points {
+            writer.write_point(p).expect("write a point");
+        }
+        writer.close().expect("close the file");
+    }
+    let mut bytes = std::fs::read(path).expect("read it back");
+    let start = u32::from_le_bytes(bytes[96..100].try_into().expect("4 bytes")) as usize;
+    let rl = u16::from_le_bytes(bytes[105..107].try_into().expect("2 bytes")) as usize;
+    for i in 0..n {
+        let (r, of) = match i % 10 {
+            0 => (6u8, 7u8),
+            1 => (7, 7),
+            _ => continue,
+        };
+        bytes[start + i * rl + 14] = r | (of << 3);
+    }
+    std::fs::write(path, bytes).expect("patch the returns");
 }

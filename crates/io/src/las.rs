@@ -4,6 +4,7 @@
 //! lossless by construction: only the coordinates are decoded for the rest of the program. Other formats see a LAS
 //! file through the attribute names of [`las_dimensions`].
 
+use std::borrow::Cow;
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Seek};
 use std::path::{Path, PathBuf};
@@ -15,6 +16,7 @@ use las::{Color, Header, PointData, PointDataBuilder, Transform, Vector, Vlr};
 use crate::chunk::{Attributes, PointChunk};
 use crate::error::{Error, Location, Result};
 use crate::format::Format;
+use crate::high_returns::HighReturns;
 use crate::output::Output;
 use crate::schema::{Dimension, ScalarType, Schema};
 use crate::sink::PointSink;
@@ -623,6 +625,8 @@ enum SinkState {
         writer: Box<las::Writer<BufWriter<File>>>,
         output: Output,
         map: Option<Box<ColumnMap>>,
+        /// Records of a pre-1.4 file whose return number the header cannot count ([`HighReturns`]).
+        high: Option<HighReturns>,
     },
     Done,
 }
@@ -643,6 +647,7 @@ impl LasSink {
         let output = Output::create(path)?;
         let state = match &source.las_header {
             Some(header) => {
+                let legacy = header.version() < las::Version::new(1, 4);
                 let mut header = header.clone();
                 let mut builder = las::Builder::from(header.clone());
                 builder.point_format.is_compressed = compress;
@@ -654,6 +659,7 @@ impl LasSink {
                     writer,
                     output,
                     map: None,
+                    high: legacy.then(HighReturns::default),
                 }
             }
             None => SinkState::Pending {
@@ -720,6 +726,7 @@ impl LasSink {
             writer,
             output,
             map: Some(Box::new(map)),
+            high: None,
         };
         Ok(())
     }
@@ -755,13 +762,19 @@ impl PointSink for LasSink {
             }
             self.open_for_columns(chunk)?;
         }
-        let SinkState::Open { writer, map, .. } = &mut self.state else {
+        let SinkState::Open { writer, map, high, .. } = &mut self.state else {
             return Err(Error::unsupported(&self.path, "write after finish"));
         };
         let path = &self.path;
         let werr = |e| las_err(path, Location::Point(self.written), e);
         match (&chunk.attributes, map) {
-            (Attributes::Las(data), None) => writer.write_points(data).map_err(werr)?,
+            (Attributes::Las(data), None) => {
+                let masked = match high {
+                    Some(h) => h.mask(data, self.written).map_err(werr)?,
+                    None => None,
+                };
+                writer.write_points(masked.as_ref().unwrap_or(data)).map_err(werr)?
+            }
             (Attributes::Columns(cols), Some(map)) => {
                 let points = (0..chunk.len())
                     .map(|i| map.point(chunk.xyz[i], cols, i, path))
@@ -792,15 +805,30 @@ impl PointSink for LasSink {
             self.open_for_columns(&dummy)?;
         }
         match std::mem::replace(&mut self.state, SinkState::Done) {
-            SinkState::Open { mut writer, output, .. } => {
-                writer
-                    .close()
-                    .map_err(|e| las_err(&self.path, Location::Point(self.written), e))?;
+            SinkState::Open {
+                mut writer,
+                output,
+                high,
+                ..
+            } => {
+                if let Err(e) = writer.close() {
+                    // The writer would try again when dropped, and panic: it is left (its temporary goes with
+                    // `output`).
+                    std::mem::forget(writer);
+                    return Err(las_err(&self.path, Location::Point(self.written), e));
+                }
                 let inner = writer
                     .into_inner()
                     .map_err(|e| las_err(&self.path, Location::Point(self.written), e))?;
-                inner.into_inner().map_err(|e| Error::io(&self.path, e.into_error()))?;
-                output.commit()?;
+                let mut file = inner.into_inner().map_err(|e| Error::io(&self.path, e.into_error()))?;
+                match high.filter(|h| !h.is_empty()) {
+                    None => output.commit()?,
+                    Some(h) if !self.compress => {
+                        h.restore_las(&mut file, &self.path)?;
+                        output.commit()?;
+                    }
+                    Some(h) => h.restore_laz(&mut file, &self.path)?.commit()?,
+                }
                 Ok(self.written)
             }
             _ => Err(Error::unsupported(&self.path, "finish called twice")),
@@ -811,4 +839,19 @@ impl PointSink for LasSink {
 /// True when `bytes` start like a LAS/LAZ file.
 pub(crate) fn sniff(bytes: &[u8]) -> bool {
     bytes.starts_with(b"LASF")
+}
+
+/// A chunk's attributes as one column per `info.schema` dimension (decoding LAS records when needed).
+pub fn columns<'a>(info: &SourceInfo, chunk: &'a PointChunk) -> Result<Cow<'a, [Vec<f64>]>> {
+    match &chunk.attributes {
+        Attributes::Columns(c) => Ok(Cow::Borrowed(c)),
+        Attributes::Las(data) => {
+            let header = info.las_header.as_ref().ok_or_else(|| {
+                Error::unsupported(&info.path, "LAS records in a chunk from a source without a LAS header")
+            })?;
+            let extra = extra_dims(header);
+            Ok(Cow::Owned(records_to_columns(&info.path, data, &extra)?))
+        }
+        Attributes::None => Ok(Cow::Owned(vec![vec![0.0; chunk.len()]; info.schema.dims.len()])),
+    }
 }

@@ -39,9 +39,11 @@
 
 mod chunk;
 pub mod crs;
+mod dispatch;
 pub mod edit;
 mod error;
 mod format;
+mod high_returns;
 pub mod las;
 pub mod mesh;
 mod output;
@@ -52,10 +54,12 @@ mod source;
 pub mod xyz;
 
 pub use chunk::{Attributes, PointChunk};
+pub use dispatch::{create, open, read_all, SinkOptions};
 pub use error::{Error, Location, Result};
 pub use format::Format;
+pub use las::columns;
 pub use mesh::{Mesh, MeshFormat};
 pub use output::same_file;
 pub use schema::{Dimension, ScalarType, Schema};
-pub use sink::{create, PointSink, SinkOptions};
-pub use source::{columns, open, read_all, PointSource, SourceInfo, DEFAULT_CHUNK_POINTS};
+pub use sink::PointSink;
+pub use source::{PointSource, SourceInfo, DEFAULT_CHUNK_POINTS};

@@ -4,7 +4,8 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use crate::error::{Error, Location, Result};
-use crate::ply::{read_header, skip_binary_rows, PlyEncoding, PropertyKind};
+use crate::ply::header::{read_header, PlyEncoding, PropertyKind};
+use crate::ply::skip_binary_rows;
 
 /// Vertices and triangles (polygons are split into fans).
 #[derive(Debug, Clone, Default, PartialEq)]

@@ -10,10 +10,11 @@ use std::path::{Path, PathBuf};
 use crate::chunk::{Attributes, PointChunk};
 use crate::error::{Error, Location, Result};
 use crate::format::Format;
+use crate::las::columns;
 use crate::output::Output;
 use crate::schema::{Dimension, ScalarType, Schema};
 use crate::sink::PointSink;
-use crate::source::{columns, PointSource, SourceInfo};
+use crate::source::{PointSource, SourceInfo};
 
 /// Reads a text point cloud line by line.
 pub struct XyzSource {

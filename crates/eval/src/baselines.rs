@@ -9,26 +9,9 @@
 //!
 //! All run over `threads` scoped threads in contiguous blocks; results do not depend on the thread count.
 
-use pointclean_spatial::PointIndex;
+use pointclean_spatial::{par_map, Jet, PointIndex};
 
-use crate::linalg::{covariance, dot, solve, sub, sym_eigen3};
-
-fn par_map<T: Send, F: Fn(usize) -> T + Sync>(n: usize, threads: usize, f: F) -> Vec<T> {
-    let threads = threads.clamp(1, n.max(1));
-    if threads == 1 {
-        return (0..n).map(f).collect();
-    }
-    let block = n.div_ceil(threads);
-    std::thread::scope(|s| {
-        let f = &f;
-        let hs: Vec<_> = (0..threads)
-            .map(|t| s.spawn(move || (t * block..((t + 1) * block).min(n)).map(f).collect::<Vec<T>>()))
-            .collect();
-        hs.into_iter()
-            .flat_map(|h| h.join().expect("baseline thread"))
-            .collect()
-    })
-}
+use crate::linalg::{covariance, dot, sub, sym_eigen3};
 
 /// Statistical outlier removal: a point is an outlier when its mean distance to its `k` nearest neighbours exceeds
 /// the global mean of that quantity by more than `multiplier` standard deviations. Returns true for outliers.
@@ -72,46 +55,23 @@ fn pca_frame<'a>(points: impl Iterator<Item = &'a [f64; 3]> + Clone) -> ([f64; 3
     (v[2], v[1], v[0])
 }
 
-/// Projects each point onto a degree-2 jet fitted to its `k` nearest neighbours (itself included), as CGAL's
-/// `jet_smooth_point_set` with `degree_fitting = 2` and `degree_monge = 2`.
+/// The most neighbours [`jet_smooth`] fits (a larger `k` reads its frame from all of them, its fit from these).
+pub const JET_SMOOTH_MAX_K: usize = 256;
+
+/// Projects each point along the normal onto the degree-2 jet ([`Jet`]) fitted to its `k` nearest neighbours
+/// (itself included), as CGAL's `jet_smooth_point_set` with `degree_fitting = 2` and `degree_monge = 2`; a point
+/// with fewer than 10 neighbours stays.
 pub fn jet_smooth(points: &[[f64; 3]], k: usize, threads: usize) -> Vec<[f64; 3]> {
     let index = PointIndex::new(points);
     par_map(points.len(), threads, |i| {
         let mut near = Vec::new();
         let p = points[i];
         index.knn(&p, k, None, &mut near);
-        if near.len() < 6 {
-            return p;
-        }
-        let nb = near.iter().map(|n| &points[n.index as usize]);
-        let (e1, e2, nrm) = pca_frame(nb.clone());
-        // Local coordinates with the point at the origin; x, y scaled to ~1 for conditioning.
-        let local: Vec<[f64; 3]> = nb
-            .map(|q| {
-                let d = sub(q, &p);
-                [dot(&d, &e1), dot(&d, &e2), dot(&d, &nrm)]
-            })
-            .collect();
-        let s = local
-            .iter()
-            .map(|l| l[0].abs().max(l[1].abs()))
-            .fold(0.0, f64::max)
-            .max(f64::MIN_POSITIVE);
-        let mut ata = [[0.0; 6]; 6];
-        let mut atb = [0.0; 6];
-        for l in &local {
-            let (x, y) = (l[0] / s, l[1] / s);
-            let row = [1.0, x, y, x * x, x * y, y * y];
-            for a in 0..6 {
-                atb[a] += row[a] * l[2];
-                for b in 0..6 {
-                    ata[a][b] += row[a] * row[b];
-                }
-            }
-        }
-        match solve(ata, atb) {
-            Some(c) => [0, 1, 2].map(|k| p[k] + c[0] * nrm[k]),
-            None => p,
+        let jet = Jet::<JET_SMOOTH_MAX_K>::fit(near.iter().map(|n| points[n.index as usize]));
+        if jet.offset(p).is_some() {
+            jet.project(p)
+        } else {
+            p
         }
     })
 }

@@ -4,7 +4,12 @@
 //! - [`clean_file`] streams a file of any size through the stages in bounded memory and writes every point, in
 //!   input order, with its new position and classification ([`run`] module doc: stages, memory, scratch).
 //! - [`clean_tile`] / [`clean_cloud`] are the per-tile algorithm ([`tile`] module doc: what a result depends on,
-//!   the halo that makes tiles exact, determinism).
+//!   the halo that makes tiles exact, determinism). Its rules live a module each: `settings` (the parameters and
+//!   their defaults), `checks` (whole-cloud checks before the tiles: noise-free, contaminated), `schedule` (passes,
+//!   steps, patch scales and jet weights keyed on the noise), `noise` (the noise estimate), `outlier_tests`
+//!   (isolation, off-surface, spacing), `predict` (one network over a tile: patch centres, coverage, centre
+//!   weights), `inflation` (the k = 100 neighbourhoods), `reach` (the halo), [`airborne`] and [`height_fit`] (the
+//!   airborne path: roles, noise columns, the surface fit).
 //! - [`Network`] wraps a trained model for inference; [`models`] finds the embedded default or a model directory.
 //!
 //! The output does not depend on the tile size or the thread count: neighbourhoods are exact, every random draw is
@@ -13,25 +18,37 @@
 
 pub mod airborne;
 mod cancel;
+mod checks;
 mod error;
 pub mod height_fit;
+mod inflation;
 pub mod models;
 mod network;
+mod noise;
+mod outlier_tests;
+mod predict;
+mod reach;
 mod results;
 pub mod run;
+mod schedule;
+mod settings;
 pub mod tile;
 
 pub use cancel::Cancel;
+pub use checks::{ContaminationCheck, NoiseFreeCheck, CONTAMINATION_PROBES, NOISE_FREE_KEY, NOISE_FREE_SHARE};
 pub use error::{Error, Result};
 pub use network::Network;
+pub use noise::{noise_estimate, NoiseEstimate, NOISE_NEIGHBOURS, WIDE_NOISE_RADIUS};
+pub use outlier_tests::{
+    isolated_points, off_surface_points, SpacingTest, CONTAMINATED_SHARE, ISOLATION_FACTOR, ISOLATION_K,
+    ISOLATION_REFERENCE, SPACING_FACTOR, SPACING_K, SURFACE_FACTOR, SURFACE_NEIGHBOURS,
+};
+pub use predict::{CENTRE_WEIGHT, COVERAGE};
+pub use reach::Reach;
 pub use run::{
     clean_file, peak_rss, AirborneMode, AirborneReport, CleanOptions, Event, OutlierCounts, OutlierMode, Report,
     NOISE_CLASSES, SCORE_ATTRIBUTE,
 };
-pub use tile::{
-    clean_cloud, clean_tile, isolated_points, noise_estimate, off_surface_points, outlier_scores_at, Cleaned,
-    ContaminationCheck, Knot, Networks, NoiseEstimate, NoiseFreeCheck, PassSchedule, Reach, Settings, SpacingTest,
-    SparseJet, TileInput, TileStats, CENTRE_WEIGHT, CONTAMINATED_SHARE, COVERAGE, ISOLATION_FACTOR, ISOLATION_K,
-    ISOLATION_REFERENCE, JET_NEIGHBOURS, NOISE_FREE_KEY, NOISE_FREE_SHARE, NOISE_NEIGHBOURS, SPACING_FACTOR, SPACING_K,
-    SPARSE_JET, SURFACE_FACTOR, SURFACE_NEIGHBOURS, WIDE_NOISE_RADIUS,
-};
+pub use schedule::{Knot, PassSchedule, SparseJet, JET_NEIGHBOURS, SPARSE_JET};
+pub use settings::{Networks, Settings};
+pub use tile::{clean_cloud, clean_tile, outlier_scores_at, Cleaned, TileInput, TileStats};

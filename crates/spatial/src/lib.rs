@@ -11,7 +11,9 @@
 //!   its module doc says how wide a halo makes results exact on core points).
 //! - [`SpillWriter`] / [`Spill`]: out-of-core binning into zstd-compressed per-tile files; [`Spill::load`] returns a
 //!   tile's core and halo.
-//! - [`linalg`]: the little geometry the fits need (3×3 symmetric eigendecomposition, covariance, small solves).
+//! - [`linalg`]: the little geometry the fits need (3×3 symmetric eigendecomposition, covariance, small solves);
+//!   [`Jet`]: the local degree-2 jet they fit.
+//! - [`par_map`]: the scoped-thread map every batch call of the workspace runs on.
 //!
 //! This crate knows coordinates and original indices; it knows nothing of networks or of file attributes. Its
 //! parallel batch calls use scoped threads inside the call; long-lived workers belong to the pipeline.
@@ -31,8 +33,10 @@
 
 mod cloud;
 mod error;
+mod jet;
 pub mod linalg;
 mod neighbours;
+mod par;
 mod patch;
 mod radius;
 mod rng;
@@ -41,7 +45,9 @@ mod tiling;
 
 pub use cloud::{Cloud, Near};
 pub use error::{Error, Result};
+pub use jet::Jet;
 pub use neighbours::{brute, Coord, Neighbour, Neighbourhoods, PointIndex};
+pub use par::par_map;
 pub use patch::{patch_rng, PatchBatch, PatchOptions, PatchShape, PADDING};
 pub use radius::{auto_radius, RadiusChoice, RadiusPolicy};
 pub use rng::SplitMix64;

@@ -1,0 +1,179 @@
+//! The geometric outlier tests beside the network, run among the points it kept: isolation (a radius filter
+//! whose radius follows the local density), off-surface (far from the local jet), spacing (sparser than the
+//! cloud's typical spacing, on a cloud crowded with outliers).
+
+use pointclean_spatial::{par_map, Cloud, Jet, Near};
+
+use crate::noise::lower_median;
+use crate::tile::whole_cloud;
+
+/// The spacing test of the outlier stage ([`Settings::spacing`](crate::Settings::spacing)): in a cloud where the outlier network flags at
+/// least `share` of the points (the synthetic outlier sets of the paper's protocol: 22–27 %; real scans: at most
+/// 2.6 %, `docs/MODELS.md`), a point the network kept whose [`SPACING_K`]-th nearest kept point lies farther than
+/// `factor` times the cloud's typical such distance is an outlier too. It is a radius filter whose radius follows
+/// the cloud's own spacing: where outliers crowd a cloud they can also crowd the surface around the ones the
+/// network missed, which the isolation test, judging by the spacing around a point, then cannot see.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpacingTest {
+    /// Times the typical spacing beyond which a point is sparse.
+    pub factor: f64,
+    /// Share of the points the network flags from which a cloud counts as contaminated.
+    pub share: f64,
+}
+
+impl Default for SpacingTest {
+    /// [`SPACING_FACTOR`] from [`CONTAMINATED_SHARE`].
+    fn default() -> SpacingTest {
+        SpacingTest {
+            factor: SPACING_FACTOR,
+            share: CONTAMINATED_SHARE,
+        }
+    }
+}
+
+/// Neighbour whose distance the spacing test reads: the 8th.
+pub const SPACING_K: usize = 8;
+
+/// The default [`SpacingTest::factor`] (`docs/MODELS.md`: the one of 1.4, 1.5 and 1.6, with the 6th or the 8th
+/// neighbour, that gave at least the best radius filter's F1 and F2 on every training outlier set).
+pub const SPACING_FACTOR: f64 = 1.5;
+
+/// The default [`SpacingTest::share`]: above the 2.6 % the network flags on any real scan, below the 22 % it
+/// flags on any synthetic set with 30 % outliers.
+pub const CONTAMINATED_SHARE: f64 = 0.1;
+
+/// Neighbour whose distance measures a point's isolation: the 4th (a radius filter that asks for 4
+/// neighbours, the best classic setting on the paper's outlier sets, flags the same points at the right radius).
+pub const ISOLATION_K: usize = 4;
+
+/// Points around a point whose isolation distances give the typical one (their median).
+pub const ISOLATION_REFERENCE: usize = 32;
+
+/// The default [`Settings::isolation`](crate::Settings::isolation) factor (`docs/MODELS.md`).
+pub const ISOLATION_FACTOR: f64 = 3.0;
+
+/// Which points of a whole cloud are isolated at patch radius `radius`: see [`Settings::isolation`](crate::Settings::isolation). A run tests
+/// the points its network kept, so its flags are the network's plus this function's on those points.
+pub fn isolated_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: usize) -> Vec<bool> {
+    let (cloud, dist) = whole_cloud(xyz);
+    isolation(&cloud, &dist, 0.0, radius, factor, threads)
+}
+
+/// The distance of the [`ISOLATION_K`]-th nearest other point in `near` (a k-NN list that starts with the point
+/// itself), `cap` when the list is shorter.
+fn isolation_distance(near: &[Near], cap: f64) -> f64 {
+    if near.len() > ISOLATION_K {
+        near[ISOLATION_K].dist
+    } else {
+        cap
+    }
+}
+
+/// The isolation test of the points within `margin` of the core (false elsewhere), on the cloud's positions.
+///
+/// A point's isolation distance is that of its [`ISOLATION_K`]-th nearest other point, capped at r/2; the
+/// typical distance around it is the median of the isolation distances of its [`ISOLATION_REFERENCE`] nearest
+/// points within r/2 (itself included). It is isolated when its own is more than `factor` times the typical one:
+/// a radius filter whose radius follows the local density, so that it means the same on a dense shape and a
+/// sparse LIDAR tile, and that leaves alone a sparse region whose points are all as far apart (they are the
+/// network's to judge), and points among duplicates (a typical distance of 0). It reads r from a point, within
+/// any head's outlier reach.
+pub(crate) fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, threads: usize) -> Vec<bool> {
+    let cap = 0.5 * r;
+    let gap = par_map(dist.len(), threads, |j| {
+        if dist[j] > margin + cap {
+            return f64::NAN;
+        }
+        let (mut scratch, mut near) = (Vec::new(), Vec::new());
+        cloud.knn(&cloud.xyz()[j], ISOLATION_K + 1, Some(cap), &mut scratch, &mut near);
+        isolation_distance(&near, cap)
+    });
+    par_map(dist.len(), threads, |i| {
+        if dist[i] > margin {
+            return false;
+        }
+        let (mut scratch, mut near) = (Vec::new(), Vec::new());
+        cloud.knn(&cloud.xyz()[i], ISOLATION_REFERENCE, Some(cap), &mut scratch, &mut near);
+        let typical = lower_median(near.iter().map(|m| gap[m.index as usize]));
+        // Where most neighbours are duplicates the typical distance is 0 and says nothing: no verdict.
+        typical > 0.0 && gap[i] > factor * typical
+    })
+}
+
+/// The spacing test of the points within `margin` of the core (false elsewhere), on the cloud's positions: a point
+/// whose [`SPACING_K`]-th nearest other point lies farther than `limit` ([`Settings::sparse_limit`]), or that has
+/// fewer than [`SPACING_K`] others within r/2, where `limit` is below r/2. It reads r/2 from a point.
+pub(crate) fn sparse(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, limit: f64, threads: usize) -> Vec<bool> {
+    let cap = 0.5 * r;
+    par_map(dist.len(), threads, |i| {
+        if dist[i] > margin {
+            return false;
+        }
+        spacing_distance(cloud, i, Some(cap)).unwrap_or(cap) > limit
+    })
+}
+
+/// The distance from point `i` of `cloud` to its [`SPACING_K`]-th nearest other point (within `cap`, if given);
+/// `None` where it has fewer others (within `cap`).
+pub(crate) fn spacing_distance(cloud: &Cloud, i: usize, cap: Option<f64>) -> Option<f64> {
+    let (mut scratch, mut near) = (Vec::new(), Vec::new());
+    cloud.knn(&cloud.xyz()[i], SPACING_K + 1, cap, &mut scratch, &mut near);
+    near.get(SPACING_K).map(|m| m.dist)
+}
+
+/// Points whose local jet decides the off-surface test, and around a point whose offsets give the typical one.
+pub const SURFACE_NEIGHBOURS: usize = 64;
+
+/// The default [`Settings::off_surface`](crate::Settings::off_surface) factor (`docs/MODELS.md`).
+pub const SURFACE_FACTOR: f64 = 24.0;
+
+/// Which points of a whole cloud lie off its surface at patch radius `radius`: see [`Settings::off_surface`](crate::Settings::off_surface). A
+/// run tests the points its network kept, so its flags are the network's plus this function's on those points.
+pub fn off_surface_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: usize) -> Vec<bool> {
+    let (cloud, dist) = whole_cloud(xyz);
+    off_surface(&cloud, &dist, 0.0, radius, factor, threads)
+}
+
+/// The off-surface test of the points within `margin` of the core (false elsewhere), on the cloud's positions.
+///
+/// A point's offset is its distance from the degree-2 jet ([`Jet`]) through its [`SURFACE_NEIGHBOURS`]
+/// nearest other points within r/2; its spacing is the distance of its [`ISOLATION_K`]-th nearest. Around a point
+/// the typical offset and spacing are their medians over its [`SURFACE_NEIGHBOURS`] nearest points within r/2
+/// (itself included). It lies off the surface when its offset is more than `factor` times the typical one (the
+/// noise of the surface, whatever its level) and more than the typical spacing (on a noise-free surface, whose
+/// typical offset is about 0, a point less than a spacing off it is left alone; one less than half its own
+/// spacing off it is not looked at further, which saves nearly every point the medians). A point with fewer than 10
+/// others within r/2 has no jet and gets no verdict (it is the isolation test's and the network's to judge), nor
+/// does one among duplicates (a typical spacing of 0). It reads r from a point, as the isolation test does.
+pub(crate) fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, threads: usize) -> Vec<bool> {
+    let cap = 0.5 * r;
+    let xyz = cloud.xyz();
+    let local = par_map(dist.len(), threads, |j| {
+        if dist[j] > margin + cap {
+            return (f64::NAN, f64::NAN);
+        }
+        let (mut scratch, mut near) = (Vec::new(), Vec::new());
+        cloud.knn(&xyz[j], SURFACE_NEIGHBOURS + 1, Some(cap), &mut scratch, &mut near);
+        let spacing = isolation_distance(&near, cap);
+        let others = near
+            .iter()
+            .filter(|m| m.index as usize != j)
+            .take(SURFACE_NEIGHBOURS)
+            .map(|m| xyz[m.index as usize]);
+        let offset = Jet::<SURFACE_NEIGHBOURS>::fit(others).offset(xyz[j]);
+        (offset.unwrap_or(f64::NAN), spacing)
+    });
+    par_map(dist.len(), threads, |i| {
+        let (offset, own) = local[i];
+        // A point h ≥ a spacing s off the surface has its 4th neighbour about √(h² + s²) away, so its offset is
+        // over half its own spacing: the rest, nearly every point, need no neighbours' medians.
+        if dist[i] > margin || offset.is_nan() || offset <= 0.5 * own {
+            return false;
+        }
+        let (mut scratch, mut near) = (Vec::new(), Vec::new());
+        cloud.knn(&xyz[i], SURFACE_NEIGHBOURS, Some(cap), &mut scratch, &mut near);
+        let typical = lower_median(near.iter().map(|m| local[m.index as usize].0));
+        let spacing = lower_median(near.iter().map(|m| local[m.index as usize].1));
+        spacing > 0.0 && offset > spacing && offset > factor * typical
+    })
+}

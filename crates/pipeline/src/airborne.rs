@@ -19,7 +19,10 @@ use pointclean_spatial::{Cloud, Near, Neighbour};
 
 use crate::error::Result;
 use crate::height_fit::SurfaceFit;
-use crate::tile::{par_map, Cleaned, Networks, Settings, TileInput, TileStats};
+use pointclean_spatial::par_map;
+
+use crate::settings::{Networks, Settings};
+use crate::tile::{Cleaned, TileInput, TileStats};
 use crate::Cancel;
 
 /// Query buffers of [`volumetric`], one per thread.
@@ -477,7 +480,8 @@ impl Airborne {
 }
 
 /// The noise of each surface group of `points` (positions and tags at full density, e.g. windows of a file): the
-/// median of their reference residuals ([`SurfaceFit::reference`], neighbours within `cap`), in file units, where
+/// median of their reference residuals ([`SurfaceFit::reference`], neighbours within `cap` and within
+/// [`SurfaceFit::reach`]), in file units, where
 /// it reaches `fit.gate` metres; else `None`. The same points give the same answer whatever the threads.
 pub fn surface_noise(
     points: &[([f64; 3], u8)],
@@ -496,6 +500,7 @@ pub fn surface_noise(
             return None;
         }
         let flat = FlatCloud::new(&mine, &(0..mine.len() as u64).collect::<Vec<_>>());
+        let cap = cap.min(fit.reach / metres_per_unit);
         let mut residuals: Vec<f64> = par_map(mine.len(), threads, |i| {
             let mut scratch = Scratch::default();
             let near = flat.near(i, fit.sizes[0], cap, &mut scratch);
@@ -607,9 +612,10 @@ pub(crate) fn clean_tile(
             let flat = FlatCloud::new(&xyz, &orig);
             let core: Vec<usize> = (0..members.len()).filter(|&j| members[j] < tile.core).collect();
             let most = *a.fit.sizes.last().expect("sizes");
+            let cap = r.min(a.fit.reach / a.noise.metres_per_unit);
             let heights = par_map(core.len(), s.threads, |c| {
                 let mut scratch = Scratch::default();
-                let near = flat.near(core[c], most, r, &mut scratch);
+                let near = flat.near(core[c], most, cap, &mut scratch);
                 a.fit.height(&near, noise)
             });
             for (c, h) in core.iter().zip(heights) {
@@ -779,7 +785,11 @@ mod tests {
         let mut tags = vec![role::OTHER_CLASS | role::PRODUCER; n];
         tags[n - 1] = role::OTHER_CLASS;
         let v = AlsNoise::default().verdicts(&xyz, &tags, &vec![true; n], 1);
-        assert_eq!(v[n - 1], AlsVerdict::Low, "unclassified ground under it: alone, the survey above");
+        assert_eq!(
+            v[n - 1],
+            AlsVerdict::Low,
+            "unclassified ground under it: alone, the survey above"
+        );
         tags[n - 2] = role::OTHER_CLASS | role::GROUND | role::PRODUCER;
         let v = AlsNoise::default().verdicts(&xyz, &tags, &vec![true; n], 1);
         assert_eq!(v[n - 1], AlsVerdict::Kept);
@@ -799,7 +809,10 @@ mod tests {
             classified: true,
             surface_classes: vec![6],
         };
-        assert_eq!(no_ground.tag(2, [1, 1]), role::OTHER_CLASS | role::GROUND | role::PRODUCER);
+        assert_eq!(
+            no_ground.tag(2, [1, 1]),
+            role::OTHER_CLASS | role::GROUND | role::PRODUCER
+        );
         assert_eq!(classified.tag(1, [1, 1]), role::OTHER_CLASS);
         let open = RoleRules {
             classified: false,

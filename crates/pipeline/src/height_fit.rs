@@ -25,6 +25,9 @@ pub struct SurfaceFit {
     pub reject: f64,
     /// Median reference residual (metres) from which a file's surfaces are denoised.
     pub gate: f64,
+    /// Metres (XY) within which a fit takes its neighbours: a point whose nearest [`sizes`](Self::sizes)`[0]`
+    /// surface points lie farther apart is left where it is (at that spacing a residual is relief, not noise).
+    pub reach: f64,
 }
 
 impl Default for SurfaceFit {
@@ -35,6 +38,7 @@ impl Default for SurfaceFit {
             accept: 1.1,
             reject: 2.0,
             gate: SURFACE_NOISE_GATE,
+            reach: SURFACE_REACH,
         }
     }
 }
@@ -42,6 +46,10 @@ impl Default for SurfaceFit {
 /// [`SurfaceFit::gate`] by default, metres: above the 11 cm the clean training tiles' ground reads at most, below
 /// the 13.5 cm the least of them reads with 10 cm of noise along z.
 pub const SURFACE_NOISE_GATE: f64 = 0.13;
+
+/// [`SurfaceFit::reach`] by default, metres: the training tiles' 12th nearest ground point lies within 1.7–5.6 m
+/// (99th percentile), at most 9.9 m, and their 96th within 6.6–16.7 m (99th percentile).
+pub const SURFACE_REACH: f64 = 15.0;
 
 /// One weighted quadric height-field fit: the height at the centre and the residual (RMS, corrected for the
 /// fit's degrees of freedom).

@@ -1,0 +1,176 @@
+//! What a run tells: progress events for bars, and the [`Report`] (`--report`) of counts, timings and what each
+//! rule decided.
+
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use super::OutlierMode;
+
+/// Progress of a run, for bars.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A stage starts; `total` units of work (points) if known.
+    Stage {
+        /// `scan`, `bin`, `clean`, `write`.
+        name: &'static str,
+        /// Units of work.
+        total: Option<u64>,
+    },
+    /// `done` more units of the current stage.
+    Advance(u64),
+    /// A sentence worth showing (the radius chosen, the tiling).
+    Note(String),
+}
+
+/// Counts and timings of a run (`--report`).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Report {
+    /// The input.
+    pub input: PathBuf,
+    /// The output.
+    pub output: PathBuf,
+    /// Points read.
+    pub points_in: u64,
+    /// Points written.
+    pub points_out: u64,
+    /// Points already classified as noise that were passed through (with `skip_classified`).
+    pub skipped_classified: u64,
+    /// Points judged outliers.
+    pub outliers: u64,
+    /// Of those, the ones the outlier network flags, and the ones the isolation and the off-surface tests add.
+    pub outliers_by: OutlierCounts,
+    /// Outliers dropped (remove mode).
+    pub removed: u64,
+    /// Points written whose position changed.
+    pub moved: u64,
+    /// Outlier handling used.
+    pub outlier_mode: Option<OutlierMode>,
+    /// Patch radius in file units.
+    pub radius: f64,
+    /// How the radius was chosen.
+    pub radius_reason: String,
+    /// Patch radius of the outlier pass in file units (a fraction of `radius`), 0 without one.
+    pub outlier_radius: f64,
+    /// Halo width in file units.
+    pub halo: f64,
+    /// Tiles holding points.
+    pub tiles: usize,
+    /// Tile side in file units.
+    pub tile_size: f64,
+    /// Worker threads cleaning tiles.
+    pub workers: usize,
+    /// Denoising passes: the most a point can get (the halo allows for them).
+    pub iterations: usize,
+    /// Share of the scan's sample that reads noise-free (`Settings::noise_free_check`); `None` where the check
+    /// did not run. At least `PassSchedule::noise_free`: the cloud was not denoised (`iterations` 0).
+    pub noise_free_share: Option<f64>,
+    /// Share of the scan's sample that the outlier network flags (`Settings::contamination_check`); `None` where
+    /// the check did not run.
+    pub contaminated_share: Option<f64>,
+    /// The cloud's typical spacing, where that share made it contaminated and the spacing test ran
+    /// (`Settings::typical_spacing`), in file units.
+    pub typical_spacing: Option<f64>,
+    /// Denoising passes per written point, on average (the pass schedule gives each point its own count).
+    pub mean_passes: f64,
+    /// Points loaded into tiles (core + halo) over core points.
+    pub halo_overhead: f64,
+    /// Patches through each network.
+    pub outlier_patches: usize,
+    /// Patches through the denoiser.
+    pub denoise_patches: usize,
+    /// Seconds per stage (wall clock), and inside the clean stage the summed worker seconds per step.
+    pub seconds: StageSeconds,
+    /// Points in per second, end to end.
+    pub points_per_second: f64,
+    /// Peak resident memory of the process (VmHWM), bytes, where the OS tells.
+    pub peak_rss_bytes: Option<u64>,
+    /// How the run treated an airborne tile; `None` for an object scan.
+    pub airborne: Option<AirborneReport>,
+    /// Why the cloud was written unchanged, where there was nothing to clean (one point, every point in one
+    /// place, too few points to read a density from); `None` where it was cleaned.
+    pub passed_through: Option<String>,
+}
+
+/// What the airborne rules did in a run ([`Report::airborne`]).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct AirborneReport {
+    /// The file is classified: classes decided what was denoised (else returns and geometry did).
+    pub classified: bool,
+    /// Classes denoised where classified.
+    pub surface_classes: Vec<u8>,
+    /// Metres per file unit, and where that came from (`crs`, `option` or `assumed`).
+    pub metres_per_unit: f64,
+    /// `crs`, `option` or `assumed` (no CRS unit: metres).
+    pub unit_source: String,
+    /// Points the noise tests found below the survey of their column (low noise).
+    pub low_noise: u64,
+    /// Points they found above it (high noise).
+    pub high_noise: u64,
+    /// Points not denoised because of their class.
+    pub left_by_class: u64,
+    /// Points not denoised because they are a return of a pulse that went on (multi-return, not the last).
+    pub left_by_returns: u64,
+    /// Points not denoised because their neighbourhood is volumetric at every scale.
+    pub left_by_geometry: u64,
+    /// Surface points the height-field fit left where they were (their group reads noise-free, or the fit does
+    /// not describe the surface there).
+    pub left_by_fit: u64,
+    /// The ground's noise (metres: the median residual of its reference fits) where it passes the gate and the
+    /// ground is denoised; `None`: it reads noise-free and is left.
+    pub ground_noise: Option<f64>,
+    /// The same for the other surface classes.
+    pub other_surface_noise: Option<f64>,
+    /// Points of the full-density windows the noise was read on.
+    pub window_points: u64,
+}
+
+/// Who flagged a run's outliers ([`Report::outliers_by`]); they sum to [`Report::outliers`].
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct OutlierCounts {
+    /// Flagged by the outlier network.
+    pub network: u64,
+    /// Added by the isolation test.
+    pub isolation: u64,
+    /// Added by the off-surface test (not also isolated).
+    pub off_surface: u64,
+    /// Added by the spacing test (neither isolated nor off the surface).
+    pub spacing: u64,
+}
+
+/// Wall-clock seconds per stage, and summed worker seconds per step of the clean stage.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct StageSeconds {
+    /// Bounds and sample.
+    pub scan: f64,
+    /// The noise-free check on the sample (`Settings::noise_free_check`; 0 where it did not run).
+    pub noise_check: f64,
+    /// The contamination check on the sample (`Settings::contamination_check`; 0 where it did not run).
+    pub contamination_check: f64,
+    /// Binning into tiles.
+    pub bin: f64,
+    /// Cleaning the tiles (wall clock).
+    pub clean: f64,
+    /// Merging and writing.
+    pub write: f64,
+    /// The whole run.
+    pub total: f64,
+    /// Worker seconds loading tiles.
+    pub load: f64,
+    /// Worker seconds cutting patches.
+    pub patches: f64,
+    /// Worker seconds in the outlier network.
+    pub outlier_network: f64,
+    /// Worker seconds in the denoiser.
+    pub denoise_network: f64,
+    /// Worker seconds building indices and inflation neighbourhoods and inflating.
+    pub neighbours: f64,
+}
+
+/// Peak resident set size of this process, from `/proc/self/status`.
+pub fn peak_rss() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}

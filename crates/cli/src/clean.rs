@@ -33,6 +33,17 @@ pub enum AirborneArg {
     Off,
 }
 
+impl AirborneArg {
+    /// The pipeline's mode.
+    pub fn mode(self) -> AirborneMode {
+        match self {
+            AirborneArg::Auto => AirborneMode::Auto,
+            AirborneArg::On => AirborneMode::On,
+            AirborneArg::Off => AirborneMode::Off,
+        }
+    }
+}
+
 /// Flags of `pointclean clean`.
 #[derive(Args, Debug)]
 pub struct CleanArgs {
@@ -273,11 +284,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         skip_classified: args.skip_noise,
         scratch: args.scratch.clone(),
         cancel,
-        airborne: match args.airborne {
-            AirborneArg::Auto => AirborneMode::Auto,
-            AirborneArg::On => AirborneMode::On,
-            AirborneArg::Off => AirborneMode::Off,
-        },
+        airborne: args.airborne.mode(),
         denoise_classes: args.denoise_classes.clone(),
         metres_per_unit: check_metres_per_unit(args.metres_per_unit)?,
         als: args.als.noise()?,
@@ -353,6 +360,13 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         },
     };
     let passes = passes + &left_alone(&report);
+    if let Some(why) = &report.passed_through {
+        eprintln!(
+            "pointclean: clean: {} points in {:.1} s: nothing to clean ({why}), {} written unchanged",
+            report.points_in, report.seconds.total, report.points_out
+        );
+        return Ok(());
+    }
     eprintln!(
         "pointclean: clean: {} points in {:.1} s ({:.0} points/s): {} outliers ({mode}), {} moved \
          ({passes}), {} written; radius {:.6} ({}), {} tile(s), {} worker(s){}",

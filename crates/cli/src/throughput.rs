@@ -1,8 +1,9 @@
 //! `pointclean bench throughput`: points/s and memory of `clean` per preset on generated scans of given sizes.
 //!
 //! Each size is a synthetic airborne scan (`tools/synthetic.rs`: rolling ground, a building, 5 cm noise, 2 %
-//! outliers 3–30 m off the surface) written as LAS in a scratch directory and cleaned end to end (outliers +
-//! `--iterations` passes) with each preset: `fast` is the shipped default model; `paper` is the reference
+//! outliers 3–30 m off the surface; classified ground and building) written as LAS in a scratch directory and
+//! cleaned end to end with each preset: by default on the airborne path (a classified tile), with `--airborne
+//! off` as an object scan (outlier network + `--iterations` passes). `fast` is the shipped default model; `paper` is the reference
 //! architecture with untrained weights (speed does not depend on the weights), run on `--paper-points` only.
 
 use std::path::{Path, PathBuf};
@@ -50,6 +51,9 @@ pub struct ThroughputOptions {
     /// Write the results as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// The airborne path, as `clean --airborne` takes it (`off`: the networks on every point).
+    #[arg(long, value_enum, default_value_t = crate::clean::AirborneArg::Auto)]
+    pub airborne: crate::clean::AirborneArg,
 }
 
 #[derive(Debug, Serialize)]
@@ -66,15 +70,17 @@ fn untrained(stage: Stage) -> Result<Network> {
     Ok(Network::untrained(&Config::paper(stage, Head::Center), 1)?)
 }
 
-fn scan(dir: &Path, n: usize) -> PathBuf {
+fn scan(dir: &Path, n: usize) -> Result<PathBuf> {
     let path = dir.join(format!("scan-{n}.las"));
     if !path.exists() {
         // Streamed: a 20M-point scan never sits in memory before it is cleaned.
         let part = dir.join(format!("scan-{n}.partial.las"));
-        synthetic::write_points(&part, synthetic::noisy_scan_iter(n, 2026, 0.02));
-        std::fs::rename(&part, &path).expect("rename the generated scan");
+        synthetic::try_write_points(&part, synthetic::noisy_scan_iter(n, 2026, 0.02))
+            .with_context(|| format!("{}: writing the generated scan", part.display()))?;
+        std::fs::rename(&part, &path)
+            .with_context(|| format!("{}: renaming the generated scan into place", part.display()))?;
     }
-    path
+    Ok(path)
 }
 
 pub fn run(o: &ThroughputOptions) -> Result<()> {
@@ -92,7 +98,7 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
     };
     if o.generate_only {
         for &n in &o.sizes {
-            eprintln!("pointclean: bench throughput: writing {}", scan(&scans, n).display());
+            eprintln!("pointclean: bench throughput: writing {}", scan(&scans, n)?.display());
         }
         return Ok(());
     }
@@ -119,13 +125,14 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
         };
         for n in sizes {
             eprintln!("pointclean: bench throughput: generating and cleaning {n} points ({preset})");
-            let input = scan(&scans, n);
+            let input = scan(&scans, n)?;
             let output = dir.path().join(format!("out-{preset}-{n}.las"));
             let mut settings = Settings::new(0.0);
             crate::clean::set_iterations(&mut settings, &o.iterations, 1.0)?;
             let options = CleanOptions {
                 settings,
                 memory_limit: o.memory_limit,
+                airborne: o.airborne.mode(),
                 threads: o
                     .threads
                     .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),

@@ -102,12 +102,9 @@ fn info_describes_the_sample_in_text_and_json() {
 }
 
 #[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
 fn info_reports_crs_of_real_files() {
     let f = repo().join("../shared/data/las/test1_4.las");
-    if !f.exists() {
-        eprintln!("skipping: {} is absent", f.display());
-        return;
-    }
     let o = run(&["info", "--json", f.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -1256,4 +1253,64 @@ fn bench_als_writes_its_table_and_pictures() {
         .contains("| sample_scan.laz | 3619 |"));
     let png = std::fs::read(out.join("als/sample_scan.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
+}
+
+#[test]
+fn return_numbers_6_and_7_convert_and_clean_without_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("returns67.las");
+    synthetic::write_high_returns(&input);
+    let laz = dir.path().join("returns67.laz");
+    let o = run(&["convert", input.to_str().unwrap(), laz.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        las_records(&laz) == las_records(&input),
+        "every record back byte for byte"
+    );
+    for out in ["cleaned.las", "cleaned.laz"] {
+        let out = dir.path().join(out);
+        let (_, report) = clean_with_report(&laz, &out, dir.path(), &[]);
+        assert_eq!(report["points_out"], 2000, "{report}");
+        assert_eq!(las_records(&out).len(), 2000 * 28);
+    }
+}
+
+/// Every LAS/LAZ record of `path`, raw, in order, through our reader.
+fn las_records(path: &Path) -> Vec<u8> {
+    let mut source = pointclean_io::open(path).unwrap();
+    let mut chunk = pointclean_io::PointChunk::default();
+    let mut out = Vec::new();
+    while source.read_chunk(1 << 16, &mut chunk).unwrap() > 0 {
+        let pointclean_io::Attributes::Las(data) = &chunk.attributes else {
+            panic!("LAS records")
+        };
+        out.extend_from_slice(data.raw_bytes());
+    }
+    out
+}
+
+#[test]
+fn a_cloud_with_nothing_to_clean_passes_through_unchanged_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let one = dir.path().join("one.xyz");
+    std::fs::write(&one, "1.5 2.5 3.5\n").unwrap();
+    let same = dir.path().join("same.xyz");
+    std::fs::write(&same, "5 6 7\n".repeat(3000)).unwrap();
+    let few = dir.path().join("few.xyz");
+    let text: String = (0..300).map(|i| format!("{} {} 0\n", i % 20, i / 20)).collect();
+    std::fs::write(&few, text).unwrap();
+    for (input, why) in [(&one, "one place"), (&same, "one place"), (&few, "too few points")] {
+        let out = dir.path().join("out.xyz");
+        let (err, report) = clean_with_report(input, &out, dir.path(), &[]);
+        assert!(err.contains("nothing to clean") && err.contains(why), "{err}");
+        assert!(report["passed_through"].as_str().unwrap().contains(why), "{report}");
+        assert_eq!(std::fs::read(input).unwrap(), std::fs::read(&out).unwrap());
+    }
+    // Given a radius, the small cloud is cleaned.
+    let out = dir.path().join("out.xyz");
+    let (err, report) = clean_with_report(&few, &out, dir.path(), &["--radius", "3"]);
+    assert!(
+        !err.contains("nothing to clean") && report["passed_through"].is_null(),
+        "{err}"
+    );
 }

@@ -11,14 +11,9 @@ use pointclean_io::{
     ScalarType, Schema, SinkOptions, SourceInfo,
 };
 
-fn shared_las() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/las");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("skipping: {} is absent", dir.display());
-        None
-    }
+/// `../shared/data/las` (tests that read it are ignored, with that reason, where it is absent).
+fn shared_las() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/las")
 }
 
 /// Every record's raw bytes, and the header, read in chunks of `chunk` points (indices checked on the way).
@@ -106,8 +101,9 @@ fn assert_headers_equal(a: &las::Header, b: &las::Header, what: &str) {
 }
 
 #[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
 fn las_and_laz_round_trips_are_lossless_on_every_shared_file() {
-    let Some(dir) = shared_las() else { return };
+    let dir = shared_las();
     let tmp = tempfile::tempdir().unwrap();
     let mut n = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
@@ -155,8 +151,9 @@ fn las_and_laz_round_trips_are_lossless_on_every_shared_file() {
 }
 
 #[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
 fn laz_decodes_to_its_las_twin() {
-    let Some(dir) = shared_las() else { return };
+    let dir = shared_las();
     let twins = [("autzen_trim.las", "autzen_trim.laz"), ("simple.las", "simple.laz")];
     for (las_name, laz_name) in twins {
         let (ha, ra) = las_records(&dir.join(las_name), 1 << 20);
@@ -168,8 +165,9 @@ fn laz_decodes_to_its_las_twin() {
 }
 
 #[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
 fn las_to_ply_to_las_keeps_every_field() {
-    let Some(dir) = shared_las() else { return };
+    let dir = shared_las();
     let tmp = tempfile::tempdir().unwrap();
     for name in ["simple.las", "test1_4.las", "simple1_4.las", "vegetation_1_3.las"] {
         let src = dir.join(name);
@@ -779,12 +777,9 @@ fn corrupted_meshes_are_errors() {
 }
 
 #[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
 fn shared_meshes_have_their_documented_sizes() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/shapes");
-    if !dir.is_dir() {
-        eprintln!("skipping: {} is absent", dir.display());
-        return;
-    }
     for (name, nv, nf) in [
         ("stanford-bunny.obj", 35947, 69451),
         ("fandisk.obj", 6475, 12946),
@@ -1005,4 +1000,41 @@ fn outputs_get_the_permissions_of_any_new_file() {
         let mode = std::fs::metadata(&out).unwrap().permissions().mode() & 0o777;
         assert_eq!(mode, 0o666 & !umask(), "{name}: {mode:o}");
     }
+}
+
+#[test]
+fn return_numbers_6_and_7_of_a_las_1_2_file_are_written_back_byte_for_byte() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("returns67.las");
+    synthetic::write_high_returns(&input);
+    let (header, records) = las_records(&input, 512);
+    let rl = header.point_format().len() as usize;
+    let returns = |bytes: &[u8], r: u8| bytes.chunks_exact(rl).filter(|x| x[14] & 7 == r).count();
+    assert_eq!(
+        (returns(&records, 6), returns(&records, 7)),
+        (200, 200),
+        "the fixture holds them"
+    );
+    let las = dir.path().join("out.las");
+    let laz = dir.path().join("out.laz");
+    let back = dir.path().join("back.las");
+    for (from, to) in [(&input, &las), (&input, &laz), (&laz, &back)] {
+        assert_eq!(convert(from, to), 2_000, "{}", to.display());
+        let (h, r) = las_records(to, 700);
+        assert!(r == records, "{}: records differ", to.display());
+        assert_headers_equal(&header, &h, &to.display().to_string());
+        // The five slots of a 1.2 header count returns 1–5 only.
+        assert_eq!(h.number_of_points_by_return(1), Some(1_600), "{}", to.display());
+        assert_eq!(h.number_of_points_by_return(6), None);
+    }
+    assert_eq!(
+        std::fs::read(&las).unwrap(),
+        std::fs::read(&back).unwrap(),
+        "LAS → LAZ → LAS is the LAS"
+    );
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names.len(), 4, "no temporaries left: {names:?}");
 }

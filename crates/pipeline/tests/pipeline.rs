@@ -157,19 +157,15 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
     }
 }
 
-fn shared_las() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/las");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("skipped: ../shared/data/las is not here");
-        None
-    }
+/// `../shared/data/las` (tests that read it are ignored, with that reason, where it is absent).
+fn shared_las() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/las")
 }
 
 #[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
 fn classify_mode_changes_only_coordinates_and_the_class_of_outliers() {
-    let Some(las_dir) = shared_las() else { return };
+    let las_dir = shared_las();
     let (o, d) = (tiny(Stage::Outliers, 3), tiny(Stage::Denoise, 4));
     let nets = Networks {
         outliers: Some(&o),

@@ -385,12 +385,9 @@ fn spill_round_trip_is_bit_exact_and_halos_match_brute_force() {
 }
 
 #[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
 fn halos_match_brute_force_on_a_real_scan() {
     let f = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/las/4_6_crop.las");
-    if !f.exists() {
-        eprintln!("skipping: {} is absent", f.display());
-        return;
-    }
     let (_, all) = pointclean_io::read_all(&f).unwrap();
     let xyz = all.xyz;
     let extent = Bounds::of(xyz.iter().copied()).unwrap();

@@ -19,6 +19,7 @@
 pub mod airborne;
 mod cancel;
 mod checks;
+mod denoise;
 mod error;
 pub mod height_fit;
 mod inflation;

@@ -23,17 +23,15 @@
 
 use std::time::Instant;
 
-use pointclean_spatial::{par_map, Cloud, Jet};
+use pointclean_spatial::Cloud;
 
 use crate::airborne::{self, AirborneCounts};
+use crate::denoise;
 use crate::error::Result;
-use crate::inflation::inflation_neighbours;
 use crate::network::Network;
-use crate::noise::noise_estimates;
 use crate::outlier_tests::{isolation, off_surface, sparse};
 use crate::predict::predict;
 use crate::reach::Reach;
-use crate::schedule::{scale_weights, PassSchedule, JET_MAX_POINTS, JET_NEIGHBOURS};
 use crate::settings::{Networks, Settings};
 use crate::Cancel;
 
@@ -191,219 +189,24 @@ pub fn clean_tile(
         return airborne::clean_tile(tile, networks, s, a, cancel);
     }
     let n = tile.xyz.len();
-    let r = s.radius;
     let reach = Reach::of(networks, s);
-    let eps = 1e-9 * r;
     let mut stats = TileStats {
         points: n,
         core: tile.core,
         ..TileStats::default()
     };
     // Margin (distance to the core) within which the outlier decisions are needed.
-    let m1 = reach.passes as f64 * reach.pass * r;
-    let mut score = vec![f32::NAN; n];
-    let mut outlier = vec![false; n];
+    let m1 = reach.passes as f64 * reach.pass * s.radius;
+    let (mut score, mut outlier) = (vec![f32::NAN; n], vec![false; n]);
     if let Some(net) = networks.outliers {
-        let t = Instant::now();
-        let cloud = Cloud::new(tile.xyz.to_vec(), tile.original.to_vec());
-        stats.neighbour_seconds += t.elapsed().as_secs_f64();
-        // The geometric tests of a point within m1 read the network's verdicts up to r further out.
-        let m_net = m1 + if s.geometric_tests() { r } else { 0.0 };
-        let need: Vec<bool> = tile.dist.iter().map(|&d| d <= m_net + eps).collect();
-        let pred = predict(
-            net,
-            &cloud,
-            tile.xyz,
-            tile.dist,
-            &need,
-            m_net,
-            0,
-            &s.outlier_pass(net),
-            cancel,
-            &mut stats,
-        )?;
-        for i in 0..n {
-            if need[i] {
-                score[i] = pred[i];
-                outlier[i] = pred[i] > s.threshold;
-            }
-        }
-        stats.flagged_network = outlier[..tile.core].iter().filter(|&&f| f).count();
-        if s.geometric_tests() {
-            let t = Instant::now();
-            // Among the points the network kept: the outliers it found no longer crowd the ones it missed.
-            let kept: Vec<usize> = (0..n).filter(|&i| need[i] && !outlier[i]).collect();
-            let sub = Cloud::new(
-                kept.iter().map(|&i| tile.xyz[i]).collect(),
-                kept.iter().map(|&i| tile.original[i]).collect(),
-            );
-            let sub_dist: Vec<f64> = kept.iter().map(|&i| tile.dist[i]).collect();
-            let none = || vec![false; kept.len()];
-            let isolated = s
-                .isolation
-                .map_or_else(none, |f| isolation(&sub, &sub_dist, m1 + eps, r, f, s.threads));
-            let off = s
-                .off_surface
-                .map_or_else(none, |f| off_surface(&sub, &sub_dist, m1 + eps, r, f, s.threads));
-            let sparse = s
-                .sparse_limit()
-                .map_or_else(none, |limit| sparse(&sub, &sub_dist, m1 + eps, r, limit, s.threads));
-            for (k, &i) in kept.iter().enumerate() {
-                outlier[i] |= isolated[k] || off[k] || sparse[k];
-                if i < tile.core {
-                    stats.flagged_isolation += isolated[k] as usize;
-                    stats.flagged_off_surface += (off[k] && !isolated[k]) as usize;
-                    stats.flagged_spacing += (sparse[k] && !isolated[k] && !off[k]) as usize;
-                }
-            }
-            stats.neighbour_seconds += t.elapsed().as_secs_f64();
-        }
+        (score, outlier) = outlier_stage(tile, net, s, m1, cancel, &mut stats)?;
     }
     let mut pos = tile.xyz[..tile.core].to_vec();
     if let (Some(net), true) = (networks.denoise, reach.passes > 0) {
-        let members: Vec<usize> = (0..n).filter(|&i| !outlier[i] && tile.dist[i] <= m1 + eps).collect();
-        let sub_xyz: Vec<[f64; 3]> = members.iter().map(|&i| tile.xyz[i]).collect();
-        let sub_orig: Vec<u64> = members.iter().map(|&i| tile.original[i]).collect();
-        let sub_dist: Vec<f64> = members.iter().map(|&i| tile.dist[i]).collect();
-        let t = Instant::now();
-        let cloud = Cloud::new(sub_xyz.clone(), sub_orig);
-        let knn_margin = (reach.passes - 1) as f64 * reach.pass * r;
-        // The noise estimate of a point that moves reads the lists of its neighbours, up to r further out.
-        let list_margin = knn_margin + if s.schedule.is_some() { r } else { 0.0 };
-        let neighbours = inflation_neighbours(&cloud, &sub_dist, list_margin + eps, s);
-        // Each point's passes, step and patch scale; the scale as weights over the schedule's distinct scales
-        // (a point between two of them blends the displacements of both).
-        let scales = s.schedule.as_ref().map_or_else(|| vec![1.0], PassSchedule::scales);
-        let m = members.len();
-        let mut jets = vec![(0.0, JET_NEIGHBOURS); m];
-        let (passes, steps, weights): (Vec<f64>, Vec<f64>, Vec<(usize, f64)>) = match &s.schedule {
-            None => (vec![reach.passes as f64; m], vec![1.0; m], vec![(0, 1.0); m]),
-            Some(schedule) => {
-                let (fit_margin, margin) = (list_margin + eps, knn_margin + eps);
-                let wide = !schedule.density.is_empty();
-                let noise = noise_estimates(&cloud, &neighbours, &sub_dist, fit_margin, margin, wide, s);
-                let mut passes = Vec::with_capacity(m);
-                let mut steps = Vec::with_capacity(m);
-                let mut weights = Vec::with_capacity(m);
-                for (j, &e) in noise.iter().enumerate() {
-                    let v = schedule.key(e, r);
-                    jets[j] = schedule.jet_with_key(e, v, r);
-                    let (p, step) = schedule.at(v);
-                    passes.push(p.min(reach.passes as f64));
-                    steps.push(step);
-                    weights.push(scale_weights(&scales, schedule.scale_at(v)));
-                }
-                (passes, steps, weights)
-            }
-        };
-        // Weight of scale index `k` for point `i`.
-        let weight = |i: usize, k: usize| -> f64 {
-            let (lo, w) = weights[i];
-            if k == lo {
-                w
-            } else if k == lo + 1 {
-                1.0 - w
-            } else {
-                0.0
-            }
-        };
-        stats.neighbour_seconds += t.elapsed().as_secs_f64();
-        let mut cur = sub_xyz;
-        for pass in 1..=reach.passes {
-            cancel.check()?;
-            let m_out = (reach.passes - pass) as f64 * reach.pass * r;
-            let done = (pass - 1) as f64;
-            let moving: Vec<bool> = (0..cur.len())
-                .map(|i| sub_dist[i] <= m_out + eps && passes[i] > done)
-                .collect();
-            if !moving.contains(&true) {
-                break;
-            }
-            // Displacements of the moving points, in file units, each scale's inflated displacement weighted.
-            let mut shift = vec![[0f64; 3]; cur.len()];
-            for (k, &scale) in scales.iter().enumerate() {
-                let uses = |i: usize| moving[i] && weight(i, k) > 0.0;
-                if !(0..cur.len()).any(uses) {
-                    continue;
-                }
-                // The displacements this scale needs: those of its moving points' inflation neighbours
-                // (themselves included); without a schedule, everything within r of the points that move.
-                let need: Vec<bool> = if s.schedule.is_some() {
-                    let mut need = vec![false; cur.len()];
-                    for i in (0..cur.len()).filter(|&i| uses(i)) {
-                        need[i] = true;
-                        for &j in neighbours.of(i) {
-                            need[j as usize] = true;
-                        }
-                    }
-                    need
-                } else {
-                    sub_dist.iter().map(|&d| d <= m_out + r + eps).collect()
-                };
-                let at_scale = Settings {
-                    radius: r * scale,
-                    ..s.clone()
-                };
-                let d = predict(
-                    net,
-                    &cloud,
-                    &cur,
-                    &sub_dist,
-                    &need,
-                    m_out + r,
-                    pass as u64,
-                    &at_scale,
-                    cancel,
-                    &mut stats,
-                )?;
-                let t = Instant::now();
-                for i in (0..cur.len()).filter(|&i| uses(i)) {
-                    let list = neighbours.of(i);
-                    let mut mean = [0f64; 3];
-                    for &j in list {
-                        for k in 0..3 {
-                            mean[k] += d[j as usize * 3 + k] as f64;
-                        }
-                    }
-                    let inv = 1.0 / list.len().max(1) as f64;
-                    let w = weight(i, k) * r * scale;
-                    for k in 0..3 {
-                        shift[i][k] += (d[i * 3 + k] as f64 - mean[k] * inv) * w;
-                    }
-                }
-                stats.neighbour_seconds += t.elapsed().as_secs_f64();
-            }
-            // In place: a point's new position reads only the displacements, never another point's position.
-            for i in (0..cur.len()).filter(|&i| moving[i]) {
-                let step = (passes[i] - done).min(1.0) * steps[i];
-                for k in 0..3 {
-                    cur[i][k] += shift[i][k] * step;
-                }
-            }
-        }
-        // The local jet of the input positions around each core point that blends one in, within r: exact in
-        // any tile.
-        let t = Instant::now();
-        let xyz = cloud.xyz();
-        let jet = par_map(m, s.threads, |j| {
-            let (w, points) = jets[j];
-            (w > 0.0 && members[j] < tile.core).then(|| {
-                let list = neighbours.of(j);
-                let near = &list[..list.len().min(points)];
-                Jet::<JET_MAX_POINTS>::fit(near.iter().map(|&m| xyz[m as usize])).project(xyz[j])
-            })
-        });
-        stats.neighbour_seconds += t.elapsed().as_secs_f64();
-        for (j, &i) in members.iter().enumerate() {
-            if i < tile.core {
-                stats.core_passes += passes[j];
-                let w = jets[j].0;
-                pos[i] = match jet[j] {
-                    Some(p) => [0, 1, 2].map(|k| (1.0 - w) * cur[j][k] + w * p[k]),
-                    None => cur[j],
-                };
-            }
-        }
+        let members: Vec<usize> = (0..n)
+            .filter(|&i| !outlier[i] && tile.dist[i] <= m1 + 1e-9 * s.radius)
+            .collect();
+        denoise::denoise(tile, &members, net, s, &reach, &mut pos, cancel, &mut stats)?;
     }
     score.truncate(tile.core);
     outlier.truncate(tile.core);
@@ -415,6 +218,77 @@ pub fn clean_tile(
         },
         stats,
     ))
+}
+
+/// The outlier network's scores and verdicts on the points within `m1` of the core (and as far beyond as the
+/// geometric tests read), then the geometric tests among the points it kept: `(score, outlier)` per tile point.
+fn outlier_stage(
+    tile: &TileInput,
+    net: &Network,
+    s: &Settings,
+    m1: f64,
+    cancel: &Cancel,
+    stats: &mut TileStats,
+) -> Result<(Vec<f32>, Vec<bool>)> {
+    let (n, r, eps) = (tile.xyz.len(), s.radius, 1e-9 * s.radius);
+    let mut score = vec![f32::NAN; n];
+    let mut outlier = vec![false; n];
+    let t = Instant::now();
+    let cloud = Cloud::new(tile.xyz.to_vec(), tile.original.to_vec());
+    stats.neighbour_seconds += t.elapsed().as_secs_f64();
+    // The geometric tests of a point within m1 read the network's verdicts up to r further out.
+    let m_net = m1 + if s.geometric_tests() { r } else { 0.0 };
+    let need: Vec<bool> = tile.dist.iter().map(|&d| d <= m_net + eps).collect();
+    let pass = s.outlier_pass(net);
+    let pred = predict(net, &cloud, tile.xyz, tile.dist, &need, m_net, 0, &pass, cancel, stats)?;
+    for i in (0..n).filter(|&i| need[i]) {
+        score[i] = pred[i];
+        outlier[i] = pred[i] > s.threshold;
+    }
+    stats.flagged_network = outlier[..tile.core].iter().filter(|&&f| f).count();
+    if s.geometric_tests() {
+        geometric_tests(tile, &need, &mut outlier, s, m1 + eps, stats);
+    }
+    Ok((score, outlier))
+}
+
+/// The isolation, off-surface and spacing tests among the points the network kept (its outliers no longer crowd
+/// the ones it missed), for the points within `margin` of the core; their flags join `outlier`.
+fn geometric_tests(
+    tile: &TileInput,
+    need: &[bool],
+    outlier: &mut [bool],
+    s: &Settings,
+    margin: f64,
+    stats: &mut TileStats,
+) {
+    let t = Instant::now();
+    let r = s.radius;
+    let kept: Vec<usize> = (0..need.len()).filter(|&i| need[i] && !outlier[i]).collect();
+    let sub = Cloud::new(
+        kept.iter().map(|&i| tile.xyz[i]).collect(),
+        kept.iter().map(|&i| tile.original[i]).collect(),
+    );
+    let sub_dist: Vec<f64> = kept.iter().map(|&i| tile.dist[i]).collect();
+    let none = || vec![false; kept.len()];
+    let isolated = s
+        .isolation
+        .map_or_else(none, |f| isolation(&sub, &sub_dist, margin, r, f, s.threads));
+    let off = s
+        .off_surface
+        .map_or_else(none, |f| off_surface(&sub, &sub_dist, margin, r, f, s.threads));
+    let sparse = s
+        .sparse_limit()
+        .map_or_else(none, |limit| sparse(&sub, &sub_dist, margin, r, limit, s.threads));
+    for (k, &i) in kept.iter().enumerate() {
+        outlier[i] |= isolated[k] || off[k] || sparse[k];
+        if i < tile.core {
+            stats.flagged_isolation += isolated[k] as usize;
+            stats.flagged_off_surface += (off[k] && !isolated[k]) as usize;
+            stats.flagged_spacing += (sparse[k] && !isolated[k] && !off[k]) as usize;
+        }
+    }
+    stats.neighbour_seconds += t.elapsed().as_secs_f64();
 }
 
 /// A bare point list as a cloud (original index = position) and its distances to the core (every point is core):

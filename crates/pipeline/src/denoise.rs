@@ -1,0 +1,245 @@
+//! The denoising passes over a tile's kept points: each point's passes, step, patch scale and jet weight from its
+//! noise estimate ([`PassSchedule`]), each pass's displacements from the denoiser at the points' scales minus the
+//! mean over their inflation neighbours, and the local jet blended into the final positions.
+
+use std::time::Instant;
+
+use pointclean_spatial::{par_map, Cloud, Jet};
+
+use crate::error::Result;
+use crate::inflation::{inflation_neighbours, Lists};
+use crate::network::Network;
+use crate::noise::noise_estimates;
+use crate::predict::predict;
+use crate::reach::Reach;
+use crate::schedule::{scale_weights, PassSchedule, JET_MAX_POINTS, JET_NEIGHBOURS};
+use crate::settings::Settings;
+use crate::tile::{TileInput, TileStats};
+use crate::Cancel;
+
+/// The kept points being denoised (`members` of the tile, in tile order) on their input positions.
+struct Members<'a> {
+    /// Tile indices.
+    index: &'a [usize],
+    cloud: Cloud,
+    /// Distance to the core.
+    dist: Vec<f64>,
+    /// Inflation neighbourhoods (member indices).
+    neighbours: Lists,
+}
+
+/// What the schedule gives each member.
+struct PerPoint {
+    passes: Vec<f64>,
+    steps: Vec<f64>,
+    /// The point's patch scale as `(index, weight)` over `scales`: see [`PerPoint::weight`].
+    weights: Vec<(usize, f64)>,
+    /// Jet weight and points.
+    jets: Vec<(f64, usize)>,
+    /// The schedule's distinct patch scales (fractions of r).
+    scales: Vec<f64>,
+}
+
+impl PerPoint {
+    /// Weight of scale index `k` for member `i` (a point between two scales blends both).
+    fn weight(&self, i: usize, k: usize) -> f64 {
+        let (lo, w) = self.weights[i];
+        if k == lo {
+            w
+        } else if k == lo + 1 {
+            1.0 - w
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Denoises the core points among `members` (tile indices of the kept points within the passes' margin) into
+/// `pos`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn denoise(
+    tile: &TileInput,
+    members: &[usize],
+    net: &Network,
+    s: &Settings,
+    reach: &Reach,
+    pos: &mut [[f64; 3]],
+    cancel: &Cancel,
+    stats: &mut TileStats,
+) -> Result<()> {
+    let (r, eps) = (s.radius, 1e-9 * s.radius);
+    let t = Instant::now();
+    let sub_xyz: Vec<[f64; 3]> = members.iter().map(|&i| tile.xyz[i]).collect();
+    let cloud = Cloud::new(sub_xyz.clone(), members.iter().map(|&i| tile.original[i]).collect());
+    let dist: Vec<f64> = members.iter().map(|&i| tile.dist[i]).collect();
+    let knn_margin = (reach.passes - 1) as f64 * reach.pass * r;
+    // The noise estimate of a point that moves reads the lists of its neighbours, up to r further out.
+    let list_margin = knn_margin + if s.schedule.is_some() { r } else { 0.0 };
+    let neighbours = inflation_neighbours(&cloud, &dist, list_margin + eps, s);
+    let m = Members {
+        index: members,
+        cloud,
+        dist,
+        neighbours,
+    };
+    let per = per_point(&m, s, reach, list_margin + eps, knn_margin + eps);
+    stats.neighbour_seconds += t.elapsed().as_secs_f64();
+    let mut cur = sub_xyz;
+    for pass in 1..=reach.passes {
+        cancel.check()?;
+        if !one_pass(&m, &per, net, s, reach, pass, &mut cur, cancel, stats)? {
+            break;
+        }
+    }
+    blend_jets(tile, &m, &per, &cur, s, pos, stats);
+    Ok(())
+}
+
+/// Each member's passes, step, patch scale and jet from its noise estimate (without a schedule: every pass at
+/// the radius, no jet).
+fn per_point(m: &Members, s: &Settings, reach: &Reach, fit_margin: f64, margin: f64) -> PerPoint {
+    let n = m.index.len();
+    let scales = s.schedule.as_ref().map_or_else(|| vec![1.0], PassSchedule::scales);
+    let mut per = PerPoint {
+        passes: vec![reach.passes as f64; n],
+        steps: vec![1.0; n],
+        weights: vec![(0, 1.0); n],
+        jets: vec![(0.0, JET_NEIGHBOURS); n],
+        scales,
+    };
+    let Some(schedule) = &s.schedule else {
+        return per;
+    };
+    let wide = !schedule.density.is_empty();
+    let noise = noise_estimates(&m.cloud, &m.neighbours, &m.dist, fit_margin, margin, wide, s);
+    for (j, &e) in noise.iter().enumerate() {
+        let v = schedule.key(e, s.radius);
+        per.jets[j] = schedule.jet_with_key(e, v, s.radius);
+        let (p, step) = schedule.at(v);
+        per.passes[j] = p.min(reach.passes as f64);
+        per.steps[j] = step;
+        per.weights[j] = scale_weights(&per.scales, schedule.scale_at(v));
+    }
+    per
+}
+
+/// Pass `pass`: moves the members that still move and are within the pass's margin by their inflated
+/// displacement times their step; `false` where none moves (the passes are over).
+#[allow(clippy::too_many_arguments)]
+fn one_pass(
+    m: &Members,
+    per: &PerPoint,
+    net: &Network,
+    s: &Settings,
+    reach: &Reach,
+    pass: usize,
+    cur: &mut [[f64; 3]],
+    cancel: &Cancel,
+    stats: &mut TileStats,
+) -> Result<bool> {
+    let (r, eps) = (s.radius, 1e-9 * s.radius);
+    let m_out = (reach.passes - pass) as f64 * reach.pass * r;
+    let done = (pass - 1) as f64;
+    let moving: Vec<bool> = (0..cur.len())
+        .map(|i| m.dist[i] <= m_out + eps && per.passes[i] > done)
+        .collect();
+    if !moving.contains(&true) {
+        return Ok(false);
+    }
+    // Displacements of the moving points, in file units, each scale's inflated displacement weighted.
+    let mut shift = vec![[0f64; 3]; cur.len()];
+    for (k, &scale) in per.scales.iter().enumerate() {
+        let uses = |i: usize| moving[i] && per.weight(i, k) > 0.0;
+        if !(0..cur.len()).any(uses) {
+            continue;
+        }
+        // The displacements this scale needs: those of its moving points' inflation neighbours (themselves
+        // included); without a schedule, everything within r of the points that move.
+        let need: Vec<bool> = if s.schedule.is_some() {
+            let mut need = vec![false; cur.len()];
+            for i in (0..cur.len()).filter(|&i| uses(i)) {
+                need[i] = true;
+                for &j in m.neighbours.of(i) {
+                    need[j as usize] = true;
+                }
+            }
+            need
+        } else {
+            m.dist.iter().map(|&d| d <= m_out + r + eps).collect()
+        };
+        let at_scale = Settings {
+            radius: r * scale,
+            ..s.clone()
+        };
+        let d = predict(
+            net,
+            &m.cloud,
+            cur,
+            &m.dist,
+            &need,
+            m_out + r,
+            pass as u64,
+            &at_scale,
+            cancel,
+            stats,
+        )?;
+        let t = Instant::now();
+        for i in (0..cur.len()).filter(|&i| uses(i)) {
+            let list = m.neighbours.of(i);
+            let mut mean = [0f64; 3];
+            for &j in list {
+                for (c, v) in mean.iter_mut().enumerate() {
+                    *v += d[j as usize * 3 + c] as f64;
+                }
+            }
+            let inv = 1.0 / list.len().max(1) as f64;
+            let w = per.weight(i, k) * r * scale;
+            for c in 0..3 {
+                shift[i][c] += (d[i * 3 + c] as f64 - mean[c] * inv) * w;
+            }
+        }
+        stats.neighbour_seconds += t.elapsed().as_secs_f64();
+    }
+    // In place: a point's new position reads only the displacements, never another point's position.
+    for i in (0..cur.len()).filter(|&i| moving[i]) {
+        let step = (per.passes[i] - done).min(1.0) * per.steps[i];
+        for c in 0..3 {
+            cur[i][c] += shift[i][c] * step;
+        }
+    }
+    Ok(true)
+}
+
+/// The final positions of the core members: their denoised position `cur` blended with their projection onto
+/// the local jet of the input positions within r where the schedule gives one (exact in any tile).
+fn blend_jets(
+    tile: &TileInput,
+    m: &Members,
+    per: &PerPoint,
+    cur: &[[f64; 3]],
+    s: &Settings,
+    pos: &mut [[f64; 3]],
+    stats: &mut TileStats,
+) {
+    let t = Instant::now();
+    let xyz = m.cloud.xyz();
+    let jet = par_map(m.index.len(), s.threads, |j| {
+        let (w, points) = per.jets[j];
+        (w > 0.0 && m.index[j] < tile.core).then(|| {
+            let list = m.neighbours.of(j);
+            let near = &list[..list.len().min(points)];
+            Jet::<JET_MAX_POINTS>::fit(near.iter().map(|&q| xyz[q as usize])).project(xyz[j])
+        })
+    });
+    stats.neighbour_seconds += t.elapsed().as_secs_f64();
+    for (j, &i) in m.index.iter().enumerate() {
+        if i < tile.core {
+            stats.core_passes += per.passes[j];
+            let w = per.jets[j].0;
+            pos[i] = match jet[j] {
+                Some(p) => [0, 1, 2].map(|k| (1.0 - w) * cur[j][k] + w * p[k]),
+                None => cur[j],
+            };
+        }
+    }
+}

@@ -16,6 +16,7 @@ use las::{Color, Header, PointData, PointDataBuilder, Transform, Vector, Vlr};
 use crate::chunk::{Attributes, PointChunk};
 use crate::error::{Error, Location, Result};
 use crate::format::Format;
+use crate::guard::guarded;
 use crate::high_returns::HighReturns;
 use crate::output::Output;
 use crate::schema::{Dimension, ScalarType, Schema};
@@ -30,6 +31,8 @@ pub struct LasSource {
     total: u64,
     /// One cache-sized piece of records.
     scratch: PointData,
+    /// Why the decoder gave up (a caught panic): the stream is not read further.
+    broken: Option<String>,
 }
 
 /// Size of the pieces a chunk is read in (fits in L2/L3 alongside its decoded coordinates).
@@ -57,8 +60,12 @@ impl LasSource {
                 ),
             ));
         }
+        if compressed {
+            check_chunk_table(&mut file, path, &raw, file_len)?;
+        }
         file.rewind().map_err(|e| Error::io(path, e))?;
-        let reader = las::Reader::new(BufReader::with_capacity(1 << 20, file))
+        let reader = guarded(|| las::Reader::new(BufReader::with_capacity(1 << 20, file)))
+            .map_err(|why| corrupt(path, 0, &why))?
             .map_err(|e| las_err(path, Location::Byte(0), e))?;
         let header = reader.header().clone();
         let extra = extra_dims(&header);
@@ -87,6 +94,7 @@ impl LasSource {
             next: 0,
             total,
             scratch,
+            broken: None,
         })
     }
 }
@@ -123,7 +131,16 @@ impl PointSource for LasSource {
         let mut got = 0u64;
         while got < want {
             let n = piece.min(want - got);
-            let read = self.reader.fill_points(n, &mut self.scratch).map_err(|e| match e {
+            if let Some(why) = &self.broken {
+                return Err(corrupt(&self.info.path, self.next + got, why));
+            }
+            let filled = guarded(|| self.reader.fill_points(n, &mut self.scratch));
+            let filled = filled.map_err(|why| {
+                let e = corrupt(&self.info.path, self.next + got, &why);
+                self.broken = Some(why);
+                e
+            })?;
+            let read = filled.map_err(|e| match e {
                 las::Error::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => truncated(self.next + got),
                 e => las_err(&self.info.path, Location::Point(self.next + got), e),
             })?;
@@ -140,6 +157,57 @@ impl PointSource for LasSource {
         chunk.attributes = Attributes::Las(data);
         Ok(got as usize)
     }
+}
+
+/// A LAZ file's chunk table must fit in what the file holds: the laz reader allocates one entry per chunk it
+/// declares before reading any (a few bytes of input declaring 2³² chunks would take 64 GiB). Each chunk holds at
+/// least a byte of compressed points, and, where the header counts points, at least one of them.
+fn check_chunk_table(file: &mut File, path: &Path, raw: &las::raw::Header, file_len: u64) -> Result<()> {
+    use std::io::{Read, SeekFrom};
+    let start = u64::from(raw.offset_to_point_data);
+    let mut word = [0u8; 8];
+    file.seek(SeekFrom::Start(start))
+        .and_then(|_| file.read_exact(&mut word))
+        .map_err(|e| Error::io(path, e))?;
+    let table = i64::from_le_bytes(word);
+    // -1: the writer never wrote the table (the reader then scans the chunks instead).
+    if table == -1 {
+        return Ok(());
+    }
+    let table = table as u64;
+    let mut head = [0u8; 8];
+    if table < start + 8 || table > file_len.saturating_sub(8) {
+        return Err(Error::truncated(
+            path,
+            Location::Byte(start),
+            format!("the LAZ chunk table is said to lie at byte {table}, outside the file's points"),
+        ));
+    }
+    file.seek(SeekFrom::Start(table))
+        .and_then(|_| file.read_exact(&mut head))
+        .map_err(|e| Error::io(path, e))?;
+    let chunks = u64::from(u32::from_le_bytes([head[4], head[5], head[6], head[7]]));
+    let points = raw
+        .large_file
+        .map_or(u64::from(raw.number_of_point_records), |l| l.number_of_point_records);
+    let most = (table - start - 8).min(if points > 0 { points } else { u64::MAX });
+    if chunks > most {
+        return Err(Error::truncated(
+            path,
+            Location::Byte(table),
+            format!("the LAZ chunk table declares {chunks} chunks, the file holds at most {most}"),
+        ));
+    }
+    Ok(())
+}
+
+/// A compressed stream the decoder gave up on (its panic, `why`, caught) at point `at`.
+fn corrupt(path: &Path, at: u64, why: &str) -> Error {
+    Error::truncated(
+        path,
+        Location::Point(at),
+        format!("corrupt point data: the decoder failed ({why})"),
+    )
 }
 
 fn las_err(path: &Path, location: Location, source: las::Error) -> Error {

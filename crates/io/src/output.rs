@@ -21,7 +21,8 @@ impl Output {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let prefix = format!(".{name}.");
+        // Our own name, with the process that owns it (`stale_partial` tells a dead owner's leftovers).
+        let prefix = format!(".{name}.{PARTIAL_TAG}{}-", std::process::id());
         let mut builder = tempfile::Builder::new();
         builder.prefix(&prefix).suffix(".partial");
         // A new file's permissions, as any tool gives them: 0666 less the umask (the kernel applies it), not the
@@ -50,6 +51,51 @@ impl Output {
             .persist(&self.target)
             .map_err(|e| Error::io(&self.target, e.error))?;
         Ok(())
+    }
+}
+
+/// What every temporary output's name holds after the target's: `.{name}.pointclean-{pid}-{random}.partial`.
+const PARTIAL_TAG: &str = "pointclean-";
+
+/// The temporaries of `target` (beside it) whose owning process is no longer alive: what an interrupted run
+/// (`kill -9`) left. Only on Linux, where `/proc` says whether a process lives; elsewhere none.
+pub fn stale_partials(target: &Path) -> Vec<PathBuf> {
+    let dir = match target.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let Some(name) = target.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return Vec::new();
+    };
+    let prefix = format!(".{name}.{PARTIAL_TAG}");
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    entries
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            let n = e.file_name().to_string_lossy().into_owned();
+            let owner = n
+                .strip_prefix(&prefix)
+                .filter(|_| n.ends_with(".partial"))
+                .and_then(owner_pid);
+            owner.is_some_and(|pid| !process_alive(pid))
+        })
+        .map(|e| e.path())
+        .collect()
+}
+
+/// The PID at the start of `rest` (`{pid}-…`).
+pub fn owner_pid(rest: &str) -> Option<u32> {
+    rest.split('-').next()?.parse().ok()
+}
+
+/// Is process `pid` alive? Where the OS cannot say, yes (nothing of a live run is ever removed).
+pub fn process_alive(pid: u32) -> bool {
+    if cfg!(target_os = "linux") {
+        Path::new(&format!("/proc/{pid}")).exists()
+    } else {
+        true
     }
 }
 

@@ -1038,3 +1038,25 @@ fn return_numbers_6_and_7_of_a_las_1_2_file_are_written_back_byte_for_byte() {
         .collect();
     assert_eq!(names.len(), 4, "no temporaries left: {names:?}");
 }
+
+#[test]
+fn a_laz_chunk_table_declaring_more_chunks_than_the_file_holds_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let laz = dir.path().join("scan.laz");
+    synthetic::write_scan(&laz, 3000, 1);
+    let mut bytes = std::fs::read(&laz).unwrap();
+    let start = u32::from_le_bytes(bytes[96..100].try_into().unwrap()) as usize;
+    let table = i64::from_le_bytes(bytes[start..start + 8].try_into().unwrap()) as usize;
+    // Without the check the laz reader would allocate ~64 GiB for the entries before reading one.
+    bytes[table + 4..table + 8].copy_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+    let lying = dir.path().join("lying.laz");
+    std::fs::write(&lying, &bytes).unwrap();
+    let e = open_err(&lying);
+    assert!(e.to_string().contains("chunk table declares 4294967280 chunks"), "{e}");
+    // The table's offset pointing outside the points.
+    let beyond = bytes.len() as i64 + 100;
+    bytes[start..start + 8].copy_from_slice(&beyond.to_le_bytes());
+    std::fs::write(&lying, &bytes).unwrap();
+    assert!(open_err(&lying).to_string().contains("chunk table is said to lie"));
+    assert!(open(&laz).is_ok());
+}

@@ -307,6 +307,14 @@ fn corrupt_then_eval_reports_the_papers_metrics() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["outliers"]["f1"], 1.0);
     assert!(v["chamfer"].as_f64().unwrap() > 1e-4);
+    // Each key once (a JSON reader keeps one of two equal keys and drops the other without a word).
+    let json = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(json.matches("\"reference_points\"").count(), 1, "{json}");
+    assert_eq!(json.matches("\"reference_sampled\"").count(), 1, "{json}");
+    assert_eq!(
+        (v["reference_points"].as_u64(), v["reference_sampled"].as_u64()),
+        (Some(5000), Some(5000))
+    );
     let o = eval(&clean, &clean, None, true);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["chamfer"], 0.0);
@@ -1313,4 +1321,50 @@ fn a_cloud_with_nothing_to_clean_passes_through_unchanged_and_says_so() {
         !err.contains("nothing to clean") && report["passed_through"].is_null(),
         "{err}"
     );
+}
+
+#[test]
+fn a_rerun_removes_what_a_killed_run_left_and_says_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    let input = tmp.path().join("in.las");
+    synthetic::write_points(&input, synthetic::noisy_scan_points(200_000, 5, 0.02));
+    let work = tmp.path().join("work");
+    std::fs::create_dir(&work).unwrap();
+    let out = work.join("out.las");
+    let args = [
+        "clean",
+        input.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--airborne",
+        "off",
+    ];
+    let mut child = bin().args(args).stderr(Stdio::null()).spawn().unwrap();
+    let start = std::time::Instant::now();
+    while std::fs::read_dir(&work).unwrap().count() < 2 {
+        assert!(start.elapsed().as_secs() < 120, "the run never started");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(Command::new("kill")
+        .args(["-KILL", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    child.wait().unwrap();
+    let left = std::fs::read_dir(&work).unwrap().count();
+    assert!(left >= 2, "kill -9 leaves the scratch behind");
+    // A live run's scratch (this process's) is never touched.
+    let live = work.join(format!("pointclean-results-{}-live", std::process::id()));
+    std::fs::create_dir(&live).unwrap();
+    let (err, report) = clean_with_report(&input, &out, tmp.path(), &["--no-denoise"]);
+    assert!(
+        err.contains(&format!("removed {left} leftover(s) of an interrupted run")),
+        "{err}"
+    );
+    assert_eq!(report["stale_removed"].as_array().unwrap().len(), left);
+    let mut now: Vec<_> = std::fs::read_dir(&work).unwrap().map(|e| e.unwrap().path()).collect();
+    now.sort();
+    let mut expected = vec![live, out];
+    expected.sort();
+    assert_eq!(now, expected);
 }

@@ -360,6 +360,18 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         },
     };
     let passes = passes + &left_alone(&report);
+    if !report.stale_removed.is_empty() {
+        eprintln!(
+            "pointclean: clean: removed {} leftover(s) of an interrupted run: {}",
+            report.stale_removed.len(),
+            report
+                .stale_removed
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     if let Some(why) = &report.passed_through {
         eprintln!(
             "pointclean: clean: {} points in {:.1} s: nothing to clean ({why}), {} written unchanged",

@@ -13,6 +13,9 @@ use std::path::{Path, PathBuf};
 use crate::error::{Error, Result};
 
 const RECORD: usize = 40;
+
+/// How a results directory's name starts: then the owning process's id, `-` and a random part.
+pub(crate) const RESULTS_PREFIX: &str = "pointclean-results-";
 const BLOCK_RECORDS: usize = 4096;
 
 /// One point's result.
@@ -39,7 +42,7 @@ fn scratch(path: &Path, source: std::io::Error) -> Error {
 impl ResultStore {
     pub fn new(parent: &Path) -> Result<ResultStore> {
         let dir = tempfile::Builder::new()
-            .prefix("pointclean-results-")
+            .prefix(&format!("{RESULTS_PREFIX}{}-", std::process::id()))
             .tempdir_in(parent)
             .map_err(|e| scratch(parent, e))?;
         Ok(ResultStore { dir })

@@ -51,5 +51,5 @@ pub use par::par_map;
 pub use patch::{patch_rng, PatchBatch, PatchOptions, PatchShape, PADDING};
 pub use radius::{auto_radius, RadiusChoice, RadiusPolicy};
 pub use rng::SplitMix64;
-pub use spill::{Spill, SpillWriter, TilePoints};
+pub use spill::{Spill, SpillWriter, TilePoints, SPILL_PREFIX};
 pub use tiling::{Bounds, GridMode, TileBudget, TileId, Tiling};

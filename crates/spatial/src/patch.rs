@@ -52,7 +52,7 @@ pub struct PatchBatch {
     /// The scale each patch was divided by (radius, or k-th distance), in file units.
     pub scale: Vec<f64>,
     /// The centre of each patch, as a cloud position.
-    pub centers: Vec<u32>,
+    pub centres: Vec<u32>,
 }
 
 impl PatchBatch {
@@ -76,7 +76,7 @@ impl PatchBatch {
         self.counts.resize(b, 0);
         self.scale.clear();
         self.scale.resize(b, 0.0);
-        self.centers.clear();
+        self.centres.clear();
     }
 }
 
@@ -92,14 +92,14 @@ struct Scratch {
 }
 
 impl Cloud {
-    /// Cuts the patches around `centers` (cloud positions) into `batch`, over `threads` threads; the result does
+    /// Cuts the patches around `centres` (cloud positions) into `batch`, over `threads` threads; the result does
     /// not depend on `threads`. Buffers are reused: no allocation per patch.
-    pub fn patches(&self, centers: &[u32], options: &PatchOptions, threads: usize, batch: &mut PatchBatch) {
+    pub fn patches(&self, centres: &[u32], options: &PatchOptions, threads: usize, batch: &mut PatchBatch) {
         let n = options.points;
-        batch.reset(n, centers.len());
-        batch.centers.extend_from_slice(centers);
-        let threads = threads.clamp(1, centers.len().max(1));
-        let block = centers.len().div_ceil(threads).max(1);
+        batch.reset(n, centres.len());
+        batch.centres.extend_from_slice(centres);
+        let threads = threads.clamp(1, centres.len().max(1));
+        let block = centres.len().div_ceil(threads).max(1);
         let work = |cs: &[u32], xyz: &mut [f32], members: &mut [u32], counts: &mut [u32], scale: &mut [f64]| {
             let mut s = Scratch {
                 tree: Vec::new(),
@@ -120,7 +120,7 @@ impl Cloud {
         };
         if threads == 1 {
             work(
-                centers,
+                centres,
                 &mut batch.xyz,
                 &mut batch.members,
                 &mut batch.counts,
@@ -129,7 +129,7 @@ impl Cloud {
             return;
         }
         std::thread::scope(|s| {
-            let parts = centers
+            let parts = centres
                 .chunks(block)
                 .zip(batch.xyz.chunks_mut(block * n * 3))
                 .zip(batch.members.chunks_mut(block * n))
@@ -144,14 +144,14 @@ impl Cloud {
     /// One patch into its slices; returns (real rows, scale).
     fn patch(
         &self,
-        center: u32,
+        centre: u32,
         o: &PatchOptions,
         s: &mut Scratch,
         xyz: &mut [f32],
         members: &mut [u32],
     ) -> (u32, f64) {
         let n = o.points;
-        let c = self.xyz()[center as usize];
+        let c = self.xyz()[centre as usize];
         let scale = match o.shape {
             PatchShape::Ball { radius } => {
                 self.ball_unordered(&c, radius, &mut s.tree, &mut s.near);
@@ -170,7 +170,7 @@ impl Cloud {
         if s.order.len() > n {
             // Selection sampling (Knuth's algorithm S): a uniform sample of n without replacement, in one pass,
             // keeping the candidates' order.
-            let mut rng = patch_rng(o.seed, original[center as usize]);
+            let mut rng = patch_rng(o.seed, original[centre as usize]);
             let total = s.order.len();
             let mut kept = 0;
             for i in 0..total {

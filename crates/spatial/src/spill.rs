@@ -18,6 +18,9 @@ use crate::error::{Error, Result};
 use crate::tiling::{TileId, Tiling};
 
 const RECORD: usize = 33;
+
+/// How a spill directory's name starts: then the owning process's id, `-` and a random part.
+pub const SPILL_PREFIX: &str = "pointclean-spill-";
 const ZSTD_LEVEL: i32 = 1;
 
 /// Bins points into per-tile spill files.
@@ -107,7 +110,7 @@ impl SpillWriter {
     pub fn new(tiling: Tiling, scratch_parent: Option<&Path>, buffer_bytes: usize) -> Result<SpillWriter> {
         let parent = scratch_parent.map(Path::to_path_buf).unwrap_or_else(std::env::temp_dir);
         let dir = tempfile::Builder::new()
-            .prefix("pointclean-spill-")
+            .prefix(&format!("{SPILL_PREFIX}{}-", std::process::id()))
             .tempdir_in(&parent)
             .map_err(|e| Error::Io {
                 path: parent.clone(),

@@ -137,12 +137,12 @@ fn patches_follow_the_papers_rules() {
         shape: PatchShape::Ball { radius: 1.2 },
         seed: 42,
     };
-    let centers: Vec<u32> = (0..4000).step_by(9).collect();
+    let centres: Vec<u32> = (0..4000).step_by(9).collect();
     let mut b = PatchBatch::default();
-    c.patches(&centers, &opts, 1, &mut b);
-    assert_eq!(b.xyz.len(), centers.len() * n * 3);
+    c.patches(&centres, &opts, 1, &mut b);
+    assert_eq!(b.xyz.len(), centres.len() * n * 3);
     let (mut saw_sub, mut saw_pad) = (false, false);
-    for (j, &ci) in centers.iter().enumerate() {
+    for (j, &ci) in centres.iter().enumerate() {
         let ball = exact_ball(&xyz, &orig, &xyz[ci as usize], 1.2);
         let count = b.counts[j] as usize;
         assert_eq!(count, ball.len().min(n));
@@ -180,16 +180,16 @@ fn patches_follow_the_papers_rules() {
     // Same batch whatever the thread count; another seed draws other subsets.
     for t in [2, 3, 5] {
         let mut bt = PatchBatch::default();
-        c.patches(&centers, &opts, t, &mut bt);
+        c.patches(&centres, &opts, t, &mut bt);
         assert!(bt == b, "{t} threads");
     }
     let mut other = PatchBatch::default();
-    c.patches(&centers, &PatchOptions { seed: 43, ..opts }, 1, &mut other);
+    c.patches(&centres, &PatchOptions { seed: 43, ..opts }, 1, &mut other);
     assert!(other.members != b.members);
     // k-NN patches are scaled by the k-th distance.
     let mut k = PatchBatch::default();
     c.patches(
-        &centers[..10],
+        &centres[..10],
         &PatchOptions {
             points: 16,
             shape: PatchShape::Knn { k: 16 },
@@ -302,9 +302,9 @@ fn halo_rule_makes_tiled_neighbourhoods_exact() {
                 continue;
             }
             let c = tile.cloud();
-            let centers: Vec<u32> = (0..tile.core as u32).collect();
+            let centres: Vec<u32> = (0..tile.core as u32).collect();
             let mut b = PatchBatch::default();
-            c.patches(&centers, &opts, 1, &mut b);
+            c.patches(&centres, &opts, 1, &mut b);
             let (mut s, mut out, mut out2) = (Vec::new(), Vec::new(), Vec::new());
             for (j, &g) in tile.original[..tile.core].iter().enumerate() {
                 let g = g as usize;

@@ -33,6 +33,7 @@ mod merge;
 mod plan;
 mod report;
 mod scan;
+mod stale;
 mod workers;
 
 pub use report::{peak_rss, AirborneReport, Event, OutlierCounts, Report, StageSeconds};
@@ -171,6 +172,7 @@ pub fn clean_file(
     let count = scan.count;
     let target = merge::Target::of(&scan.info, mode, options.scores)?;
     let scratch = scratch_parent(options, output);
+    report.stale_removed = stale::remove_stale(&scratch, output);
     let store = ResultStore::new(&scratch)?;
     let mut tiles = Vec::new();
     if let Some(plan) = plan::plan(input, networks, options, scan, &mut report, progress)? {

@@ -90,6 +90,8 @@ pub struct Report {
     /// Why the cloud was written unchanged, where there was nothing to clean (one point, every point in one
     /// place, too few points to read a density from); `None` where it was cleaned.
     pub passed_through: Option<String>,
+    /// Scratch directories and temporary outputs of interrupted runs (their process gone) that this run removed.
+    pub stale_removed: Vec<PathBuf>,
 }
 
 /// What the airborne rules did in a run ([`Report::airborne`]).

@@ -173,11 +173,11 @@ fn main() {
 
     // Exact tile queries and patches, as the pipeline uses them.
     let cloud = Cloud::new(xyz.clone(), (0..n as u64).collect());
-    let centers: Vec<u32> = (0..nq).map(|_| rng.below(n as u64) as u32).collect();
+    let centres: Vec<u32> = (0..nq).map(|_| rng.below(n as u64) as u32).collect();
     let exact_ball = median3(|| {
         timed(|| {
             let (mut s, mut o) = (Vec::new(), Vec::new());
-            centers
+            centres
                 .iter()
                 .map(|&c| {
                     cloud.ball(&xyz[c as usize], radius as f64, &mut s, &mut o);
@@ -190,7 +190,7 @@ fn main() {
     let exact_knn = median3(|| {
         timed(|| {
             let (mut s, mut o) = (Vec::new(), Vec::new());
-            centers
+            centres
                 .iter()
                 .map(|&c| {
                     cloud.knn(&xyz[c as usize], 100, Some(radius as f64 * 2.0), &mut s, &mut o);
@@ -213,7 +213,7 @@ fn main() {
             seed: 1,
         };
         let mut batch = PatchBatch::default();
-        let secs = median3(|| timed(|| cloud.patches(&centers, &opts, threads, &mut batch)).1);
+        let secs = median3(|| timed(|| cloud.patches(&centres, &opts, threads, &mut batch)).1);
         println!(
             "  patches N={points} (ball of ~{per_ball} points): {:.0}k patches/s ({threads} threads)",
             qps(secs)

@@ -395,29 +395,30 @@ impl quality::Cleaner for Ours {
         self.name.clone()
     }
 
-    fn denoise(&self, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    fn denoise(&self, points: &[[f64; 3]]) -> Result<Vec<[f64; 3]>, String> {
+        let Some(denoise) = self.denoise.as_ref() else {
+            return Err("a spot check runs no denoiser".into());
+        };
         let nets = pointclean_pipeline::Networks {
             outliers: None,
-            denoise: Some(self.denoise.as_ref().expect("a denoiser outside spot checks")),
+            denoise: Some(denoise),
         };
-        pointclean_pipeline::clean_cloud(points, &nets, &self.settings)
-            .expect("in-memory cleaning of a generated cloud")
-            .0
-            .xyz
+        let (cleaned, _) =
+            pointclean_pipeline::clean_cloud(points, &nets, &self.settings).map_err(|e| e.to_string())?;
+        Ok(cleaned.xyz)
     }
 
-    fn outliers(&self, points: &[[f64; 3]]) -> Vec<bool> {
+    fn outliers(&self, points: &[[f64; 3]]) -> Result<Vec<bool>, String> {
         let nets = pointclean_pipeline::Networks {
             outliers: Some(&self.outliers),
             denoise: None,
         };
-        pointclean_pipeline::clean_cloud(points, &nets, &self.settings)
-            .expect("in-memory cleaning of a generated cloud")
-            .0
-            .outlier
+        let (cleaned, _) =
+            pointclean_pipeline::clean_cloud(points, &nets, &self.settings).map_err(|e| e.to_string())?;
+        Ok(cleaned.outlier)
     }
 
-    fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Vec<bool> {
+    fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Result<Vec<bool>, String> {
         // The geometric tests are cheap: run on the whole cloud. A whole run tests only the points its network
         // kept, verdicts a spot check does not have away from its spot points, so this may flag a few fewer.
         let s = &self.settings;
@@ -428,12 +429,13 @@ impl quality::Cleaner for Ours {
             .off_surface
             .map(|f| pointclean_pipeline::off_surface_points(points, s.radius, f, s.threads));
         let flagged = |v: &Option<Vec<bool>>, i: usize| v.as_ref().is_some_and(|v| v[i]);
-        pointclean_pipeline::outlier_scores_at(points, &self.outliers, s, which)
-            .expect("in-memory scoring of a generated cloud")
+        let scores =
+            pointclean_pipeline::outlier_scores_at(points, &self.outliers, s, which).map_err(|e| e.to_string())?;
+        Ok(scores
             .into_iter()
             .zip(which)
             .map(|(p, &i)| p > s.threshold || flagged(&isolated, i) || flagged(&off, i))
-            .collect()
+            .collect())
     }
 }
 

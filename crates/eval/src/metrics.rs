@@ -28,8 +28,8 @@ pub struct CloudDistances {
     pub rmsd: f64,
     /// The diagonal used as unit.
     pub diagonal: f64,
-    /// Reference points used for the second term (all, unless subsampled).
-    pub reference_points: usize,
+    /// Reference points the second term was measured on (all of them, unless subsampled).
+    pub reference_sampled: usize,
 }
 
 /// Chamfer measure and RMSD of `output` against `reference`. `reference_sample` subsamples the reference for the
@@ -65,7 +65,7 @@ pub fn cloud_distances(
         chamfer_to_output: b,
         rmsd: a.sqrt(),
         diagonal,
-        reference_points: ref_sample.len(),
+        reference_sampled: ref_sample.len(),
     }
 }
 

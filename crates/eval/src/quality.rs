@@ -17,15 +17,55 @@ use crate::metrics::{cloud_distances, outlier_scores};
 pub trait Cleaner: Sync {
     /// Name in tables and plots.
     fn name(&self) -> String;
-    /// Denoised positions of `points` (unit-diagonal shape).
-    fn denoise(&self, points: &[[f64; 3]]) -> Vec<[f64; 3]>;
+    /// Denoised positions of `points` (unit-diagonal shape), or why they could not be cleaned.
+    fn denoise(&self, points: &[[f64; 3]]) -> Result<Vec<[f64; 3]>, String>;
     /// Outlier flags for `points`.
-    fn outliers(&self, points: &[[f64; 3]]) -> Vec<bool>;
+    fn outliers(&self, points: &[[f64; 3]]) -> Result<Vec<bool>, String>;
     /// Outlier flags of the points `which` only (a spot check, [`QualityOptions::spot`]); by default the
     /// whole cloud's flags, picked. A cleaner too slow for whole shapes scores just those points.
-    fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Vec<bool> {
-        let all = self.outliers(points);
-        which.iter().map(|&i| all[i]).collect()
+    fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Result<Vec<bool>, String> {
+        let all = self.outliers(points)?;
+        Ok(which.iter().map(|&i| all[i]).collect())
+    }
+}
+
+/// Why a run of the protocol stopped.
+#[derive(Debug)]
+pub enum QualityError {
+    /// A shape could not be read.
+    Io(pointclean_io::Error),
+    /// A cleaner failed on a shape.
+    Cleaner {
+        /// The cleaner's name.
+        cleaner: String,
+        /// The shape.
+        shape: PathBuf,
+        /// What it said.
+        what: String,
+    },
+}
+
+impl std::fmt::Display for QualityError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            QualityError::Io(e) => write!(f, "{e}"),
+            QualityError::Cleaner { cleaner, shape, what } => write!(f, "{}: {cleaner}: {what}", shape.display()),
+        }
+    }
+}
+
+impl std::error::Error for QualityError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            QualityError::Io(e) => Some(e),
+            QualityError::Cleaner { .. } => None,
+        }
+    }
+}
+
+impl From<pointclean_io::Error> for QualityError {
+    fn from(e: pointclean_io::Error) -> QualityError {
+        QualityError::Io(e)
     }
 }
 
@@ -239,12 +279,20 @@ pub fn run(
     options: &QualityOptions,
     cleaners: &[&dyn Cleaner],
     mut progress: impl FnMut(&str),
-) -> pointclean_io::Result<QualityReport> {
+) -> Result<QualityReport, QualityError> {
     let mut report = QualityReport::default();
     let t = options.threads;
     for (si, path) in options.shapes.iter().enumerate() {
         let clean = load_shape(path, options.max_points)?;
         let name = stem(path);
+        let failed = |c: &&dyn Cleaner| {
+            let cleaner = c.name();
+            move |what: String| QualityError::Cleaner {
+                cleaner,
+                shape: path.clone(),
+                what,
+            }
+        };
         for &level in &options.noise_levels {
             let mut noisy = clean.clone();
             add_gaussian_noise(
@@ -272,7 +320,7 @@ pub fn run(
             }
             for c in cleaners {
                 let start = Instant::now();
-                let out = c.denoise(&noisy);
+                let out = c.denoise(&noisy).map_err(failed(c))?;
                 push(&c.name(), "default", &out, start.elapsed().as_secs_f64());
             }
             progress(&format!("{name} noise {:.2}%", level * 100.0));
@@ -311,12 +359,12 @@ pub fn run(
                         // Only the spot points are flagged; the others count as kept (no chamfer-after).
                         Some(w) => {
                             let mut flags = vec![false; pts.len()];
-                            for (&i, f) in w.iter().zip(c.outliers_at(&pts, w)) {
+                            for (&i, f) in w.iter().zip(c.outliers_at(&pts, w).map_err(failed(c))?) {
                                 flags[i] = f;
                             }
                             flags
                         }
-                        None => c.outliers(&pts),
+                        None => c.outliers(&pts).map_err(failed(c))?,
                     };
                     rows.push((c.name(), "default".into(), flags));
                 }
@@ -349,7 +397,8 @@ pub fn run(
                             })
                             .fold(f64::INFINITY, f64::min)
                     } else if let (Some(c), None) = (cleaner, &spot) {
-                        cloud_distances(&c.denoise(&kept(flags)), &clean, options.reference_sample, t).chamfer
+                        let out = c.denoise(&kept(flags)).map_err(failed(c))?;
+                        cloud_distances(&out, &clean, options.reference_sample, t).chamfer
                     } else {
                         f64::NAN
                     };

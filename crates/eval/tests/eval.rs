@@ -292,16 +292,16 @@ impl pointclean_eval::quality::Cleaner for FarFromSphere {
     fn name(&self) -> String {
         "far".into()
     }
-    fn denoise(&self, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
-        points.to_vec()
+    fn denoise(&self, points: &[[f64; 3]]) -> Result<Vec<[f64; 3]>, String> {
+        Ok(points.to_vec())
     }
-    fn outliers(&self, points: &[[f64; 3]]) -> Vec<bool> {
+    fn outliers(&self, points: &[[f64; 3]]) -> Result<Vec<bool>, String> {
         self.whole.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        points.iter().map(FarFromSphere::flag).collect()
+        Ok(points.iter().map(FarFromSphere::flag).collect())
     }
-    fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Vec<bool> {
+    fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Result<Vec<bool>, String> {
         self.asked.lock().unwrap().push((points.len(), which.to_vec()));
-        which.iter().map(|&i| FarFromSphere::flag(&points[i])).collect()
+        Ok(which.iter().map(|&i| FarFromSphere::flag(&points[i])).collect())
     }
 }
 
@@ -408,5 +408,41 @@ fn the_quality_csv_reads_back_names_with_commas_and_quotes() {
     assert!(
         from_csv("header\noutliers,\"open,1").is_err(),
         "an unterminated quote is an error"
+    );
+}
+
+/// A cleaner that cannot clean.
+struct Refuses;
+
+impl pointclean_eval::quality::Cleaner for Refuses {
+    fn name(&self) -> String {
+        "refuses".into()
+    }
+    fn denoise(&self, _: &[[f64; 3]]) -> Result<Vec<[f64; 3]>, String> {
+        Err("no radius fits this shape".into())
+    }
+    fn outliers(&self, _: &[[f64; 3]]) -> Result<Vec<bool>, String> {
+        Err("no radius fits this shape".into())
+    }
+}
+
+#[test]
+fn a_cleaner_that_fails_on_a_shape_is_an_error_naming_it() {
+    use pointclean_eval::quality::{run, QualityOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sphere.xyz");
+    let text: String = sphere(500, 3)
+        .iter()
+        .map(|p| format!("{} {} {}\n", p[0], p[1], p[2]))
+        .collect();
+    std::fs::write(&path, text).unwrap();
+    let mut options = QualityOptions::paper(vec![path.clone()]);
+    options.noise_levels = vec![0.01];
+    options.outlier_noise_levels.clear();
+    options.baselines = false;
+    let err = run(&options, &[&Refuses], |_| {}).unwrap_err().to_string();
+    assert!(
+        err.contains("sphere.xyz") && err.contains("refuses") && err.contains("no radius"),
+        "{err}"
     );
 }

@@ -289,7 +289,7 @@ fn patch_records(config: &Config, options: &TrainOptions, ex: &Example, seed: u6
     let cloud = Cloud::new(ex.noisy.clone(), ids);
     let mut rng = SplitMix64::new(seed);
     let count = options.patches_per_example.min(ex.noisy.len().max(1));
-    let centers: Vec<u32> = (0..count)
+    let centres: Vec<u32> = (0..count)
         .map(|_| rng.below(ex.noisy.len().max(1) as u64) as u32)
         .collect();
     let po = PatchOptions {
@@ -298,7 +298,7 @@ fn patch_records(config: &Config, options: &TrainOptions, ex: &Example, seed: u6
         seed,
     };
     let mut pb = PatchBatch::default();
-    cloud.patches(&centers, &po, options.threads, &mut pb);
+    cloud.patches(&centres, &po, options.threads, &mut pb);
     let clean_cloud = ex
         .clean
         .as_ref()
@@ -308,7 +308,7 @@ fn patch_records(config: &Config, options: &TrainOptions, ex: &Example, seed: u6
     (0..pb.len())
         .map(|p| {
             let members = &pb.members[p * n..(p + 1) * n];
-            let centre = ex.noisy[pb.centers[p] as usize];
+            let centre = ex.noisy[pb.centres[p] as usize];
             let values = match config.stage {
                 Stage::Outliers => {
                     let labels = ex.labels.as_ref().expect("outlier examples carry labels");
@@ -320,7 +320,7 @@ fn patch_records(config: &Config, options: &TrainOptions, ex: &Example, seed: u6
                         }
                     };
                     match config.head {
-                        Head::Center => vec![label(pb.centers[p])],
+                        Head::Center => vec![label(pb.centres[p])],
                         Head::Dense => members.iter().map(|&m| label(m)).collect(),
                     }
                 }
@@ -339,7 +339,7 @@ fn patch_records(config: &Config, options: &TrainOptions, ex: &Example, seed: u6
                         // Target of each predicted point: its nearest clean point, in the patch frame.
                         DenoiseLoss::NearestClean | DenoiseLoss::Chamfer => {
                             let rows: Vec<u32> = match config.head {
-                                Head::Center => vec![pb.centers[p]],
+                                Head::Center => vec![pb.centres[p]],
                                 Head::Dense => members.to_vec(),
                             };
                             rows.iter()

@@ -37,7 +37,7 @@ fn centre_weight(q: &[f32], power: f64) -> f64 {
 }
 
 /// Is the point with original index `original` a patch centre of `pass` (probability `fraction`)?
-fn is_center(seed: u64, pass: u64, original: u64, fraction: f64) -> bool {
+fn is_centre(seed: u64, pass: u64, original: u64, fraction: f64) -> bool {
     let mut rng =
         SplitMix64::new(seed ^ pass.wrapping_mul(0xA24B_AED4_963E_E407) ^ original.wrapping_mul(0x9FB2_1C65_1E98_DF25));
     rng.uniform() < fraction
@@ -84,14 +84,14 @@ pub(crate) fn predict(
         pointclean_model::Stage::Outliers => (s.outlier_coverage, 0.0),
         pointclean_model::Stage::Denoise => (s.coverage, s.centre_weight),
     };
-    let run = |centers: &[u32],
+    let run = |centres: &[u32],
                own: bool,
                sum: &mut [f64],
                weight: &mut [f64],
                stats: &mut TileStats,
                batch: &mut PatchBatch|
      -> Result<()> {
-        for chunk in centers.chunks(net.batch()) {
+        for chunk in centres.chunks(net.batch()) {
             cancel.check()?;
             let t = Instant::now();
             cloud.patches(chunk, &options, s.threads, batch);
@@ -182,19 +182,19 @@ pub(crate) fn predict(
     };
     match config.head {
         Head::Center => {
-            let centers = by_original((0..n as u32).filter(|&i| need[i as usize]).collect());
-            run(&centers, false, &mut sum, &mut weight, stats, &mut batch)?;
+            let centres = by_original((0..n as u32).filter(|&i| need[i as usize]).collect());
+            run(&centres, false, &mut sum, &mut weight, stats, &mut batch)?;
         }
         Head::Dense => {
             let fraction = (coverage / np as f64).min(1.0);
-            let centers = by_original(
+            let centres = by_original(
                 (0..n as u32)
                     .filter(|&i| {
-                        dist[i as usize] <= margin + r + eps && is_center(s.seed, pass, original[i as usize], fraction)
+                        dist[i as usize] <= margin + r + eps && is_centre(s.seed, pass, original[i as usize], fraction)
                     })
                     .collect(),
             );
-            run(&centers, false, &mut sum, &mut weight, stats, &mut batch)?;
+            run(&centres, false, &mut sum, &mut weight, stats, &mut batch)?;
             let lonely = by_original(
                 (0..n as u32)
                     .filter(|&i| need[i as usize] && weight[i as usize] == 0.0)

@@ -663,11 +663,13 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
     let (calibrated, without) = (auto_of(&[]), auto_of(&["--no-sparse-jet"]));
     assert_ne!(calibrated, without, "the extra jet on the sparse sphere");
     // `--sparse-jet`: the calibrated values written out are the default; weight 0 is none at all.
-    assert_eq!(
-        auto_of(&["--sparse-jet", "1:1.15:0.02:0.028:0.07:0.08:0.6:64"]),
-        calibrated
-    );
-    assert_eq!(auto_of(&["--sparse-jet", "1:1.15:0.02:0.028:0.07:0.08:0:64"]), without);
+    let j = pointclean_pipeline::SPARSE_JET;
+    let flag = |weight: f64| {
+        let [a, b, c, d] = j.keys;
+        format!("{}:{}:{a}:{b}:{c}:{d}:{weight}:{}", j.ratio.0, j.ratio.1, j.points)
+    };
+    assert_eq!(auto_of(&["--sparse-jet", &flag(j.weight)]), calibrated);
+    assert_eq!(auto_of(&["--sparse-jet", &flag(0.0)]), without);
     for bad in [
         "1.15:1:0.02:0.028:0.07:0.08:0.6:64",
         "1:1.15:0.028:0.02:0.07:0.08:0.6:64",

@@ -40,7 +40,7 @@ fn wkt_unit(header: &Header) -> Option<f64> {
     wkt_linear_unit(&wkt)
 }
 
-/// [`wkt_unit`] on the text itself.
+/// The linear unit (metres per unit) of a WKT text itself.
 pub fn wkt_linear_unit(wkt: &str) -> Option<f64> {
     let mut rest = wkt;
     while let Some(at) = rest.find("UNIT[") {

@@ -2,7 +2,7 @@
 //!
 //! Records stay in their on-disk layout ([`las::PointData`]) from reader to writer, so LAS→LAS and LAS↔LAZ are
 //! lossless by construction: only the coordinates are decoded for the rest of the program. Other formats see a LAS
-//! file through the attribute names of [`las_dimensions`].
+//! file through the attribute names its point format gives (`las_dimensions`).
 
 use std::borrow::Cow;
 use std::fs::File;

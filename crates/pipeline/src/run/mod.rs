@@ -5,8 +5,8 @@
 //!    checks ([`Settings::noise_free_check`]: a cloud that reads noise-free is not denoised;
 //!    [`Settings::contamination_check`]: one crowded with outliers gets the spacing test); points already
 //!    classified as noise are set aside when asked.
-//! 2. **bin** (reader thread → main): every point into its tile's spill file ([`SpillWriter`]).
-//! 3. **clean** (`workers` threads): each takes the next tile, loads core + halo, runs [`clean_tile`], writes the
+//! 2. **bin** (reader thread → main): every point into its tile's spill file ([`SpillWriter`](pointclean_spatial::SpillWriter)).
+//! 3. **clean** (`workers` threads): each takes the next tile, loads core + halo, runs [`clean_tile`](crate::clean_tile), writes the
 //!    core results to the results spill and reports to the main thread over a bounded channel. Planned tiles use
 //!    the whole memory budget and one worker with every thread inside the tile (less halo); an explicit tile size
 //!    runs one tile per thread.

@@ -551,6 +551,20 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
     }
     plot::outlier_scores(&report, &o.out.join("outliers_f1_f2.svg")).context("outlier plot")?;
     println!("{md}");
+    for c in &cleaners {
+        let worst = quality::worst_shapes(&quality::shape_ratios(&report, &c.name()));
+        if !worst.is_empty() {
+            let text: Vec<String> = worst
+                .iter()
+                .map(|(l, r)| format!("{:.2}% {:.3} ({})", l * 100.0, r.ratio, r.shape))
+                .collect();
+            eprintln!(
+                "pointclean: bench quality: {}: worst shape against its best classic setting: {}",
+                c.name(),
+                text.join(", ")
+            );
+        }
+    }
     eprintln!(
         "pointclean: bench quality: {} shapes in {:.0} s; wrote {}/quality.{{csv,md,json}} and {}",
         options.shapes.len(),

@@ -465,6 +465,7 @@ pub fn markdown(report: &QualityReport, options: &QualityOptions) -> String {
     let mut s = String::new();
     if !levels.is_empty() {
         denoise_markdown(&mut s, &means, levels, options.shapes.len());
+        ratio_markdown(&mut s, report, levels);
     }
     outlier_markdown(&mut s, report, options);
     s
@@ -504,6 +505,108 @@ fn denoise_markdown(s: &mut String, means: &[(String, String, f64, f64)], levels
         s.push_str(&best.map_or(" – |".into(), |b| format!(" {:.4} ({} {}) |", b.3 * 1e4, b.0, b.1)));
     }
     s.push_str("\n\n");
+}
+
+/// A cleaner's Chamfer on one shape at one level over that of the best classic setting (jet or bilateral) on
+/// the same shape and level.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShapeRatio {
+    /// Shape file stem.
+    pub shape: String,
+    /// Noise level.
+    pub level: f64,
+    /// The cleaner's Chamfer over the best classic one.
+    pub ratio: f64,
+    /// The best classic setting (`jet k64`, ...).
+    pub best: String,
+}
+
+/// Every shape's [`ShapeRatio`] for the cleaner `method` at the levels the report holds, where the best classic
+/// setting's Chamfer is not 0 (at 0 % noise both may leave the shape exactly in place).
+pub fn shape_ratios(report: &QualityReport, method: &str) -> Vec<ShapeRatio> {
+    let classic = |r: &&DenoiseRow| r.method == "jet" || r.method == "bilateral";
+    report
+        .denoise
+        .iter()
+        .filter(|r| r.method == method)
+        .filter_map(|ours| {
+            let best = report
+                .denoise
+                .iter()
+                .filter(classic)
+                .filter(|r| r.shape == ours.shape && r.level == ours.level)
+                .min_by(|a, b| a.chamfer.total_cmp(&b.chamfer))?;
+            (best.chamfer > 0.0).then(|| ShapeRatio {
+                shape: ours.shape.clone(),
+                level: ours.level,
+                ratio: ours.chamfer / best.chamfer,
+                best: format!("{} {}", best.method, best.setting),
+            })
+        })
+        .collect()
+}
+
+/// The worst shape of `ratios` at each level: `(level, worst)`, by increasing level.
+pub fn worst_shapes(ratios: &[ShapeRatio]) -> Vec<(f64, ShapeRatio)> {
+    let mut levels: Vec<f64> = ratios.iter().map(|r| r.level).collect();
+    levels.sort_by(f64::total_cmp);
+    levels.dedup();
+    levels
+        .into_iter()
+        .filter_map(|l| {
+            let worst = ratios
+                .iter()
+                .filter(|r| r.level == l)
+                .max_by(|a, b| a.ratio.total_cmp(&b.ratio))?;
+            Some((l, worst.clone()))
+        })
+        .collect()
+}
+
+/// Per shape, each cleaner's Chamfer over the best classic setting's on that shape, and the worst shape.
+fn ratio_markdown(s: &mut String, report: &QualityReport, levels: &[f64]) {
+    let mut cleaners: Vec<&str> = report
+        .denoise
+        .iter()
+        .map(|r| r.method.as_str())
+        .filter(|m| !matches!(*m, "input" | "jet" | "bilateral"))
+        .collect();
+    cleaners.sort_unstable();
+    cleaners.dedup();
+    for c in cleaners {
+        let ratios = shape_ratios(report, c);
+        if ratios.is_empty() {
+            continue;
+        }
+        s.push_str(&format!(
+            "{c}: Chamfer over the best classic setting on the same shape (below 1: better)\n\n| shape |"
+        ));
+        for l in levels {
+            s.push_str(&format!(" {:.2}% |", l * 100.0));
+        }
+        s.push_str("\n|---|");
+        s.push_str(&"---:|".repeat(levels.len()));
+        s.push('\n');
+        let mut shapes: Vec<&str> = ratios.iter().map(|r| r.shape.as_str()).collect();
+        shapes.dedup();
+        for shape in shapes {
+            s.push_str(&format!("| {shape} |"));
+            for &l in levels {
+                let r = ratios.iter().find(|r| r.shape == shape && r.level == l);
+                s.push_str(&r.map_or(" – |".into(), |r| format!(" {:.3} |", r.ratio)));
+            }
+            s.push('\n');
+        }
+        let worst = worst_shapes(&ratios);
+        s.push_str("| **worst** |");
+        for &l in levels {
+            let w = worst.iter().find(|(wl, _)| *wl == l);
+            s.push_str(&w.map_or(" – |".into(), |(_, r)| {
+                format!(" {:.3} ({}, {}) |", r.ratio, r.shape, r.best)
+            }));
+        }
+        s.push_str("\n\n");
+    }
 }
 
 fn outlier_markdown(s: &mut String, report: &QualityReport, options: &QualityOptions) {

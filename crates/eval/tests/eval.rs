@@ -446,3 +446,41 @@ fn a_cleaner_that_fails_on_a_shape_is_an_error_naming_it() {
         "{err}"
     );
 }
+
+#[test]
+fn each_shapes_ratio_to_its_best_classic_setting_and_the_worst_shape() {
+    use pointclean_eval::quality::{shape_ratios, worst_shapes, DenoiseRow, QualityReport};
+    let row = |shape: &str, level: f64, method: &str, setting: &str, chamfer: f64| DenoiseRow {
+        shape: shape.into(),
+        level,
+        method: method.into(),
+        setting: setting.into(),
+        chamfer,
+        rmsd: 0.0,
+        seconds: 0.0,
+    };
+    let report = QualityReport {
+        denoise: vec![
+            row("a", 0.01, "input", "-", 9.0),
+            row("a", 0.01, "jet", "k24", 2.0),
+            row("a", 0.01, "bilateral", "it1", 4.0),
+            row("a", 0.01, "ours", "default", 1.0),
+            row("b", 0.01, "jet", "k24", 3.0),
+            row("b", 0.01, "bilateral", "it1", 2.0),
+            row("b", 0.01, "ours", "default", 5.0),
+            row("b", 0.0, "jet", "k24", 0.0),
+            row("b", 0.0, "ours", "default", 0.0),
+        ],
+        ..QualityReport::default()
+    };
+    let ratios = shape_ratios(&report, "ours");
+    assert_eq!(ratios.len(), 2, "no ratio where the best classic is exact: {ratios:?}");
+    assert_eq!((ratios[0].ratio, ratios[0].best.as_str()), (0.5, "jet k24"));
+    assert_eq!((ratios[1].ratio, ratios[1].best.as_str()), (2.5, "bilateral it1"));
+    let worst = worst_shapes(&ratios);
+    assert_eq!(worst.len(), 1);
+    assert_eq!(
+        (worst[0].0, worst[0].1.shape.as_str(), worst[0].1.ratio),
+        (0.01, "b", 2.5)
+    );
+}

@@ -510,6 +510,29 @@ fn train_writes_a_loadable_model_and_refuses_test_shapes() {
         "{data:?}"
     );
     assert_eq!(model["training"]["patch_scale"], 1.0);
+    // Airborne tiles with airborne noise planted per epoch: the outlier stage only.
+    let mut als = scans.clone();
+    als["scans"] = serde_json::json!([]);
+    als["als_scans"] = serde_json::json!([sample]);
+    als["out"] = serde_json::json!(tmp.path().join("run-als"));
+    std::fs::write(&cfg, serde_json::to_string(&als).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("1 airborne tiles with planted airborne noise"),
+        "{}",
+        stderr(&o)
+    );
+    let model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("run-als/model.json")).unwrap()).unwrap();
+    let data = model["training"]["data"].as_array().unwrap();
+    assert!(data.iter().any(|d| d.as_str().unwrap().starts_with("als:")), "{data:?}");
+    als["stage"] = serde_json::json!("denoise");
+    std::fs::write(&cfg, serde_json::to_string(&als).unwrap()).unwrap();
+    assert_one_line_error(
+        &run(&["train", cfg.to_str().unwrap()]),
+        "als_scans train the outlier stage",
+    );
     // Smaller outlier patches: recorded in the model, which `clean` then cuts its outlier patches with.
     scans["patch_scale"] = serde_json::json!(0.4);
     scans["out"] = serde_json::json!(tmp.path().join("run-small"));

@@ -47,6 +47,14 @@ struct TrainConfig {
     /// Fractions of a scan's points replaced by outliers, drawn per (epoch, scan).
     #[serde(default = "default_scan_fractions")]
     scan_outlier_fractions: Vec<f64>,
+    /// Airborne tiles (LAS/LAZ in metres) for the outlier stage: their points are inliers except those already
+    /// classified noise, and airborne noise is planted per (epoch, tile) by `pointclean_eval::als::plant` (low
+    /// under the ground, high over the top, singles and clusters) at a rate drawn from `als_rates`.
+    #[serde(default)]
+    als_scans: Vec<PathBuf>,
+    /// Planted airborne noise, a fraction of a tile's points, drawn per (epoch, tile).
+    #[serde(default = "default_als_rates")]
+    als_rates: Vec<f64>,
     /// Points sampled from each mesh.
     #[serde(default = "default_mesh_points")]
     mesh_points: usize,
@@ -101,6 +109,9 @@ fn default_fractions() -> Vec<f64> {
 }
 fn default_scan_fractions() -> Vec<f64> {
     vec![0.02, 0.1, 0.3]
+}
+fn default_als_rates() -> Vec<f64> {
+    vec![0.001, 0.002, 0.01]
 }
 fn one_f64() -> f64 {
     1.0
@@ -311,6 +322,75 @@ fn load_scan(path: &Path, patch_points: usize, seed: u64) -> Result<Scan> {
     Ok(Scan { points, noise, radius })
 }
 
+/// An airborne tile for the outlier stage, in its own units (the noise model plants in metres).
+struct AlsScan {
+    points: Vec<[f64; 3]>,
+    noise: Vec<bool>,
+    /// The tile's own unit-diagonal normalisation, applied to it and to what is planted.
+    norm: Normalisation,
+    radius: f64,
+    /// Metres per file unit (from its CRS; 1 without one).
+    metres_per_unit: f64,
+}
+
+fn load_als_scan(path: &Path, patch_points: usize, seed: u64) -> Result<AlsScan> {
+    let scan = load_scan(path, patch_points, seed)?;
+    let (info, all) = pointclean_io::read_all(path)?;
+    let norm = Normalisation::of(&all.xyz);
+    let metres_per_unit = info
+        .las_header
+        .as_ref()
+        .and_then(pointclean_io::crs::metres_per_unit)
+        .unwrap_or(1.0);
+    Ok(AlsScan {
+        points: all.xyz,
+        noise: scan.noise,
+        norm,
+        radius: scan.radius,
+        metres_per_unit,
+    })
+}
+
+/// Airborne tiles with airborne noise planted on the fly (appended, labelled).
+struct AlsScans {
+    scans: Vec<AlsScan>,
+    patch_scale: f64,
+    rates: Vec<f64>,
+    seed: u64,
+}
+
+impl ExampleSource for AlsScans {
+    fn len(&self) -> usize {
+        self.scans.len()
+    }
+
+    fn example(&self, epoch: usize, i: usize) -> Example {
+        let mut r = example_rng(self.seed ^ 0xA15A, epoch, i);
+        let scan = &self.scans[i];
+        let model = pointclean_eval::als::AlsNoiseModel {
+            rate: self.rates[r.below(self.rates.len() as u64) as usize],
+            seed: r.next_u64(),
+            metres_per_unit: scan.metres_per_unit,
+            ..Default::default()
+        };
+        let planted = pointclean_eval::als::plant(&scan.points, &model);
+        let mut noisy: Vec<[f64; 3]> = scan
+            .points
+            .iter()
+            .copied()
+            .chain(planted.iter().map(|p| p.xyz))
+            .collect();
+        scan.norm.apply(&mut noisy);
+        let labels = scan.noise.iter().copied().chain(planted.iter().map(|_| true)).collect();
+        Example {
+            noisy,
+            clean: None,
+            labels: Some(labels),
+            radius: scan.radius * self.patch_scale,
+        }
+    }
+}
+
 /// Real scans with outliers added on the fly.
 struct Scans {
     scans: Vec<Scan>,
@@ -487,6 +567,13 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
     let shapes = expand(&tc.shapes)?;
     let validation = expand(&tc.validation)?;
     let scans = expand(&tc.scans)?;
+    let als_scans = expand(&tc.als_scans)?;
+    if !als_scans.is_empty() && (tc.stage != Stage::Outliers || !tc.pairs.is_empty() || tc.als_rates.is_empty()) {
+        bail!(
+            "{}: als_scans train the outlier stage beside shapes, with at least one of als_rates",
+            config_path.display()
+        );
+    }
     if !scans.is_empty() && !tc.pairs.is_empty() {
         bail!("{}: scans go with shapes, not with pairs", config_path.display());
     }
@@ -566,6 +653,28 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
             tc.validation_draws.max(1)
         );
         let generated: Box<dyn ExampleSource> = Box::new(gen(load_all(&shapes)?, 0, tc.relief));
+        let generated: Box<dyn ExampleSource> = if als_scans.is_empty() {
+            generated
+        } else {
+            let loaded = als_scans
+                .iter()
+                .enumerate()
+                .map(|(i, p)| load_als_scan(p, config.points, options.seed ^ (0xA1 + i as u64)))
+                .collect::<Result<Vec<_>>>()?;
+            eprintln!(
+                "pointclean: train: {} airborne tiles with planted airborne noise",
+                loaded.len()
+            );
+            Box::new(Chain(
+                generated,
+                Box::new(AlsScans {
+                    scans: loaded,
+                    patch_scale: tc.patch_scale,
+                    rates: tc.als_rates.clone(),
+                    seed: options.seed,
+                }),
+            ))
+        };
         let training: Box<dyn ExampleSource> = if scans.is_empty() {
             generated
         } else {
@@ -602,6 +711,7 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
             .map(|p| p.display().to_string())
             .chain(tc.pairs.iter().map(|p| p.noisy.display().to_string()))
             .chain(scans.iter().map(|p| format!("scan:{}", p.display())))
+            .chain(als_scans.iter().map(|p| format!("als:{}", p.display())))
             .chain(tc.relief.map(|r| r.describe()))
             .collect(),
         validation: validation.iter().map(|p| p.display().to_string()).collect(),

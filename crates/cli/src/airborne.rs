@@ -10,6 +10,7 @@ use pointclean_eval::{baselines, metrics};
 use pointclean_io::{edit, Attributes, PointChunk, SourceInfo};
 use pointclean_model::Stage;
 use pointclean_pipeline::{models, CleanOptions, Networks, Report, NOISE_CLASSES};
+use pointclean_spatial::Coord;
 use serde::Serialize;
 
 /// A LAS/LAZ tile read whole: its description, its records, each point's class.
@@ -53,9 +54,7 @@ fn read_tile(path: &Path) -> Result<Tile> {
 }
 
 fn metres_per_unit(info: &SourceInfo, given: Option<f64>) -> f64 {
-    given
-        .or_else(|| info.las_header.as_ref().and_then(pointclean_io::crs::metres_per_unit))
-        .unwrap_or(1.0)
+    pointclean_io::crs::resolve_metres_per_unit(given, info.las_header.as_ref()).0
 }
 
 /// Writes `tile` with `planted` appended (records copied from their anchors, single returns of the tile's
@@ -255,10 +254,7 @@ fn clean_figures(tile: &Tile, out: &Tile, m: f64, row: &mut Row) {
     let others: Vec<usize> = (0..n)
         .filter(|&i| tile.class[i] != 2 && !before[i] && !after[i])
         .collect();
-    let dist = |i: usize| {
-        let (a, b) = (tile.chunk.xyz[i], out.chunk.xyz[i]);
-        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt() * m
-    };
+    let dist = |i: usize| f64::dist2(&tile.chunk.xyz[i], &out.chunk.xyz[i]).sqrt() * m;
     row.non_ground_moved_pct = pct(others.iter().filter(|&&i| dist(i) > 0.10).count(), others.len());
     let cell = 1.0 / m;
     let (chm_a, chm_b) = (
@@ -362,15 +358,12 @@ fn ground_figures(
     let pts: Vec<[f64; 3]> = ground.iter().map(|&i| chunk.xyz[i]).collect();
     let mut best = (f64::INFINITY, 0);
     for k in [24, 64, 128] {
-        let smoothed = baselines::jet_smooth(&pts, k, o.threads);
-        let e = 100.0
-            * m
-            * smoothed
-                .iter()
-                .zip(&ground)
-                .map(|(p, &i)| (p[2] - tile.chunk.xyz[i][2]).abs())
-                .sum::<f64>()
-            / ground.len() as f64;
+        // The smoothed ground back in tile order, so that `dz` reads it.
+        let mut smoothed = chunk.xyz.clone();
+        for (p, &i) in baselines::jet_smooth(&pts, k, o.threads).into_iter().zip(&ground) {
+            smoothed[i] = p;
+        }
+        let e = dz(&|i| smoothed[i][2]);
         if e < best.0 {
             best = (e, k);
         }
@@ -389,7 +382,7 @@ fn picture(planted: &Tile, truth: &[bool], cleaned: &Tile, m: f64, path: &Path) 
         .xyz
         .iter()
         .zip(&cleaned.chunk.xyz)
-        .map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt())
+        .map(|(a, b)| f64::dist2(a, b).sqrt())
         .collect();
     let panels = [
         als::TopPanel {

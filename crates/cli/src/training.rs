@@ -305,6 +305,14 @@ struct Scan {
 /// Loads a scan: points normalised to a unit diagonal, class 7 / 18 as outliers, the `auto` radius for a network
 /// of `patch_points` points.
 fn load_scan(path: &Path, patch_points: usize, seed: u64) -> Result<Scan> {
+    let (_, mut points, noise) = read_scan(path)?;
+    Normalisation::of(&points).apply(&mut points);
+    let radius = scan_radius(path, &points, patch_points, seed)?;
+    Ok(Scan { points, noise, radius })
+}
+
+/// A scan's description, its points in file units and its noise labels (class 7 / 18).
+fn read_scan(path: &Path) -> Result<(pointclean_io::SourceInfo, Vec<[f64; 3]>, Vec<bool>)> {
     let (info, all) = pointclean_io::read_all(path)?;
     let class = info.schema.find("classification");
     let noise: Vec<bool> = match (&all.attributes, class) {
@@ -314,12 +322,14 @@ fn load_scan(path: &Path, patch_points: usize, seed: u64) -> Result<Scan> {
             .collect(),
         _ => vec![false; all.xyz.len()],
     };
-    let mut points = all.xyz;
-    Normalisation::of(&points).apply(&mut points);
+    Ok((info, all.xyz, noise))
+}
+
+/// The `auto` radius of a unit-diagonal scan for a network of `patch_points` points.
+fn scan_radius(path: &Path, points: &[[f64; 3]], patch_points: usize, seed: u64) -> Result<f64> {
     let ball = pointclean_pipeline::run::AUTO_BALL_PATCHES * patch_points;
-    let radius = pointclean_spatial::auto_radius(&points, 1.0, ball, seed)
-        .with_context(|| format!("{}: too few points ({}) for a radius", path.display(), points.len()))?;
-    Ok(Scan { points, noise, radius })
+    pointclean_spatial::auto_radius(points, 1.0, ball, seed)
+        .with_context(|| format!("{}: too few points ({}) for a radius", path.display(), points.len()))
 }
 
 /// An airborne tile for the outlier stage, in its own units (the noise model plants in metres).
@@ -334,19 +344,17 @@ struct AlsScan {
 }
 
 fn load_als_scan(path: &Path, patch_points: usize, seed: u64) -> Result<AlsScan> {
-    let scan = load_scan(path, patch_points, seed)?;
-    let (info, all) = pointclean_io::read_all(path)?;
-    let norm = Normalisation::of(&all.xyz);
-    let metres_per_unit = info
-        .las_header
-        .as_ref()
-        .and_then(pointclean_io::crs::metres_per_unit)
-        .unwrap_or(1.0);
+    let (info, points, noise) = read_scan(path)?;
+    let norm = Normalisation::of(&points);
+    let mut unit = points.clone();
+    norm.apply(&mut unit);
+    let radius = scan_radius(path, &unit, patch_points, seed)?;
+    let metres_per_unit = pointclean_io::crs::resolve_metres_per_unit(None, info.las_header.as_ref()).0;
     Ok(AlsScan {
-        points: all.xyz,
-        noise: scan.noise,
+        points,
+        noise,
         norm,
-        radius: scan.radius,
+        radius,
         metres_per_unit,
     })
 }

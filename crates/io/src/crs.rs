@@ -13,6 +13,16 @@ pub fn metres_per_unit(header: &Header) -> Option<f64> {
     geotiff_unit(header).or_else(|| wkt_unit(header))
 }
 
+/// The metres per unit a run uses: `given` (an option) where there is one, else the header's CRS, else 1 (a file
+/// without a readable unit is taken to be in metres); and which of the three it was: `option`, `crs`, `assumed`.
+pub fn resolve_metres_per_unit(given: Option<f64>, header: Option<&Header>) -> (f64, &'static str) {
+    match (given, header.and_then(metres_per_unit)) {
+        (Some(m), _) => (m, "option"),
+        (None, Some(m)) => (m, "crs"),
+        (None, None) => (1.0, "assumed"),
+    }
+}
+
 fn geotiff_unit(header: &Header) -> Option<f64> {
     let crs = header.get_geotiff_crs().ok()??;
     let key = crs.entries.iter().find(|e| e.id == PROJ_LINEAR_UNITS)?;

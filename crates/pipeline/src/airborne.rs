@@ -500,7 +500,7 @@ pub fn surface_noise(
             return None;
         }
         let flat = FlatCloud::new(&mine, &(0..mine.len() as u64).collect::<Vec<_>>());
-        let cap = cap.min(fit.reach / metres_per_unit);
+        let cap = fit.cap(cap, metres_per_unit);
         let mut residuals: Vec<f64> = par_map(mine.len(), threads, |i| {
             let mut scratch = Scratch::default();
             let near = flat.near(i, fit.sizes[0], cap, &mut scratch);
@@ -612,7 +612,7 @@ pub(crate) fn clean_tile(
             let flat = FlatCloud::new(&xyz, &orig);
             let core: Vec<usize> = (0..members.len()).filter(|&j| members[j] < tile.core).collect();
             let most = *a.fit.sizes.last().expect("sizes");
-            let cap = r.min(a.fit.reach / a.noise.metres_per_unit);
+            let cap = a.fit.cap(r, a.noise.metres_per_unit);
             let heights = par_map(core.len(), s.threads, |c| {
                 let mut scratch = Scratch::default();
                 let near = flat.near(core[c], most, cap, &mut scratch);

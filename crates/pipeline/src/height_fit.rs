@@ -101,6 +101,11 @@ pub fn fit(near: &[([f64; 2], f64)], width: f64) -> Option<Fit> {
 }
 
 impl SurfaceFit {
+    /// How far (file units) a fit reads its neighbours: within `radius` and within [`reach`](Self::reach).
+    pub fn cap(&self, radius: f64, metres_per_unit: f64) -> f64 {
+        radius.min(self.reach / metres_per_unit)
+    }
+
     /// The reference residual at a point (its fit through the first [`sizes`](Self::sizes) neighbours), `None`
     /// where it has too few.
     pub fn reference(&self, near: &[([f64; 2], f64)]) -> Option<f64> {

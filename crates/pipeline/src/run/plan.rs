@@ -114,11 +114,8 @@ pub(super) fn plan(
 /// Starts the report's airborne block where the file is an airborne tile; the metres per file unit (from the
 /// option, else the CRS, else 1).
 fn airborne_report(options: &CleanOptions, scan: &Scan, rules: Option<&RoleRules>, report: &mut Report) -> f64 {
-    let (metres_per_unit, unit_source) = match (options.metres_per_unit, scan.info.las_header.as_ref()) {
-        (Some(m), _) => (m, "option"),
-        (None, Some(h)) => pointclean_io::crs::metres_per_unit(h).map_or((1.0, "assumed"), |m| (m, "crs")),
-        (None, None) => (1.0, "assumed"),
-    };
+    let (metres_per_unit, unit_source) =
+        pointclean_io::crs::resolve_metres_per_unit(options.metres_per_unit, scan.info.las_header.as_ref());
     if let Some(rules) = rules {
         report.airborne = Some(AirborneReport {
             classified: rules.classified,

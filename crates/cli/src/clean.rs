@@ -47,11 +47,40 @@ impl AirborneArg {
 /// Flags of `pointclean clean`.
 #[derive(Args, Debug)]
 pub struct CleanArgs {
-    /// Input cloud (LAS, LAZ, PLY, XYZ, CSV). It is never modified.
-    pub input: PathBuf,
-    /// Output cloud; the format comes from the extension. Written only when the run succeeds.
-    #[arg(short, long)]
-    pub output: PathBuf,
+    /// Input clouds (LAS, LAZ, PLY, XYZ, CSV), never modified. Several files, a directory or a glob (`'tiles/*.laz'`)
+    /// make a catalogue: cleaned as one cloud, each point's halo read from whichever file it is in, one output
+    /// per input in the -o directory.
+    #[arg(required_unless_present = "plan")]
+    pub inputs: Vec<PathBuf>,
+    /// Output cloud (its format from the extension), or a directory for a catalogue. Written only when the run
+    /// succeeds.
+    #[arg(short, long, required_unless_present = "plan")]
+    pub output: Option<PathBuf>,
+    /// Run one job of a plan written by `pointclean plan`: every setting comes from the plan; --threads,
+    /// --memory-limit, --tile-size, --scratch and --report apply. A job already done is not run again.
+    #[arg(long, conflicts_with_all = ["inputs", "output"])]
+    pub plan: Option<PathBuf>,
+    /// With --plan: the job's number (0 to jobs − 1).
+    #[arg(long, requires = "plan", required_unless_present_any = ["job_from_env", "inputs", "output"])]
+    pub job: Option<usize>,
+    /// With --plan: the job's number from SLURM_ARRAY_TASK_ID (Slurm job arrays) or JOB_COMPLETION_INDEX
+    /// (Kubernetes Indexed Jobs).
+    #[arg(long, requires = "plan", conflicts_with = "job")]
+    pub job_from_env: bool,
+    #[command(flatten)]
+    pub flags: CleanFlags,
+    /// Write counts, radius, tiles, per-stage seconds, points/s and peak memory as JSON (a catalogue: the totals
+    /// and each file's).
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Directory for scratch files [default: beside the output].
+    #[arg(long)]
+    pub scratch: Option<PathBuf>,
+}
+
+/// The flags that decide how clouds are cleaned (`clean` and `plan`).
+#[derive(Args, Debug, Clone)]
+pub struct CleanFlags {
     /// What to do with outliers [default: classify for LAS/LAZ, remove otherwise].
     #[arg(long, value_enum)]
     pub outliers: Option<OutlierArg>,
@@ -152,12 +181,6 @@ pub struct CleanArgs {
     pub metres_per_unit: Option<f64>,
     #[command(flatten)]
     pub als: AlsArgs,
-    /// Write counts, radius, tiles, per-stage seconds, points/s and peak memory as JSON.
-    #[arg(long)]
-    pub report: Option<PathBuf>,
-    /// Directory for scratch files [default: beside the output].
-    #[arg(long)]
-    pub scratch: Option<PathBuf>,
 }
 
 /// Applies an `--iterations` value (`auto` or a count) with `--step`.
@@ -213,14 +236,69 @@ pub fn parse_bytes(s: &str) -> Result<u64> {
     Ok((v * mult as f64) as u64)
 }
 
-fn load(args: &CleanArgs, stage: Stage, file: &Option<PathBuf>) -> Result<Network> {
+fn load(flags: &CleanFlags, stage: Stage, file: &Option<PathBuf>) -> Result<Network> {
     Ok(match file {
         Some(p) => models::network_from_file(p, stage)?,
-        None => models::network(&args.model, stage)?,
+        None => models::network(&flags.model, stage)?,
     })
 }
 
-pub fn run(args: &CleanArgs) -> Result<()> {
+/// The networks and options the flags describe.
+pub struct Built {
+    pub outliers: Option<Network>,
+    pub denoise: Option<Network>,
+    pub options: CleanOptions,
+}
+
+impl Built {
+    pub fn networks(&self) -> Networks<'_> {
+        Networks {
+            outliers: self.outliers.as_ref(),
+            denoise: self.denoise.as_ref(),
+        }
+    }
+}
+
+/// How the flags name the model, as a plan records it to load it again ([`load_planned`]).
+pub fn model_source(flags: &CleanFlags, built: &Built) -> serde_json::Value {
+    serde_json::json!({
+        "model": flags.model,
+        "outlier_model": flags.outlier_model,
+        "denoise_model": flags.denoise_model,
+        "outliers": built.outliers.is_some(),
+        "denoise": built.denoise.is_some(),
+    })
+}
+
+/// The networks a plan names ([`model_source`]).
+pub fn load_planned(source: &serde_json::Value) -> Result<(Option<Network>, Option<Network>)> {
+    let model = source["model"].as_str().unwrap_or("default");
+    let file = |k: &str| source[k].as_str().map(PathBuf::from);
+    let get = |stage: Stage, on: &str, file: Option<PathBuf>| -> Result<Option<Network>> {
+        if !source[on].as_bool().unwrap_or(false) {
+            return Ok(None);
+        }
+        Ok(Some(match file {
+            Some(p) => models::network_from_file(&p, stage)?,
+            None => models::network(model, stage)?,
+        }))
+    };
+    Ok((
+        get(Stage::Outliers, "outliers", file("outlier_model"))?,
+        get(Stage::Denoise, "denoise", file("denoise_model"))?,
+    ))
+}
+
+/// A Ctrl-C / SIGTERM handler that stops the run at its next piece of work (temporary files and the partial
+/// output are removed).
+pub fn cancel_on_signal() -> pointclean_pipeline::Cancel {
+    let (cancel, flag) = pointclean_pipeline::Cancel::new();
+    let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed));
+    cancel
+}
+
+/// Networks and options from the flags.
+pub fn build(args: &CleanFlags, scratch: Option<PathBuf>, cancel: pointclean_pipeline::Cancel) -> Result<Built> {
     let radius = parse_radius(&args.radius)?;
     let memory_limit = parse_bytes(&args.memory_limit)?;
     let outliers = if args.no_outliers {
@@ -243,9 +321,6 @@ pub fn run(args: &CleanArgs) -> Result<()> {
             );
         }
     }
-    let (cancel, flag) = pointclean_pipeline::Cancel::new();
-    // Ctrl-C / SIGTERM: stop at the next piece of work; temporary files and the partial output are removed.
-    let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed));
     settings.seed = args.seed;
     settings.threshold = args.threshold;
     settings.coverage = args.coverage;
@@ -282,7 +357,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
             .max(1),
         skip_classified: args.skip_noise,
-        scratch: args.scratch.clone(),
+        scratch,
         cancel,
         airborne: args.airborne.mode(),
         denoise_classes: args.denoise_classes.clone(),
@@ -290,14 +365,29 @@ pub fn run(args: &CleanArgs) -> Result<()> {
         als: args.als.noise()?,
         ..CleanOptions::default()
     };
-    let networks = Networks {
-        outliers: outliers.as_ref(),
-        denoise: denoise.as_ref(),
-    };
-    let bar: Mutex<Option<Progress>> = Mutex::new(None);
-    let notes: Mutex<Vec<String>> = Mutex::new(Vec::new());
-    let progress = |e: Event| {
-        let mut b = bar.lock().expect("progress lock");
+    Ok(Built {
+        outliers,
+        denoise,
+        options,
+    })
+}
+
+/// Progress bars for the pipeline's events; notes are kept, a catalogue's finished files printed as they come.
+pub struct Bars {
+    bar: Mutex<Option<Progress>>,
+    notes: Mutex<Vec<String>>,
+}
+
+impl Bars {
+    pub fn new() -> Bars {
+        Bars {
+            bar: Mutex::new(None),
+            notes: Mutex::new(Vec::new()),
+        }
+    }
+
+    pub fn event(&self, e: Event) {
+        let mut b = self.bar.lock().expect("progress lock");
         match e {
             Event::Stage { name, total } => {
                 if let Some(p) = b.take() {
@@ -310,21 +400,68 @@ pub fn run(args: &CleanArgs) -> Result<()> {
                     p.inc(n);
                 }
             }
-            Event::Note(s) => notes.lock().expect("notes lock").push(s),
+            Event::Note(s) => self.notes.lock().expect("notes lock").push(s),
+            Event::FileDone { done, files, report } => {
+                if let Some(p) = b.take() {
+                    p.finish();
+                }
+                eprintln!(
+                    "pointclean: clean: [{done}/{files}] {}: {} points in {:.1} s ({:.0} points/s), {} outliers, {} \
+                     moved, halo {:.3}",
+                    report.output.display(),
+                    report.points_in,
+                    report.seconds.total,
+                    report.points_per_second,
+                    report.outliers,
+                    report.moved,
+                    report.halo_overhead
+                );
+            }
         }
-    };
-    let result = pointclean_pipeline::clean_file(&args.input, &args.output, &networks, &options, &progress);
-    if let Some(p) = bar.lock().expect("progress lock").take() {
-        p.finish();
     }
+
+    pub fn finish(&self) {
+        if let Some(p) = self.bar.lock().expect("progress lock").take() {
+            p.finish();
+        }
+    }
+}
+
+pub fn run(args: &CleanArgs) -> Result<()> {
+    if args.plan.is_some() {
+        return crate::catalogue::run_job(args);
+    }
+    let inputs = crate::catalogue::expand_inputs(&args.inputs)?;
+    let output = args.output.clone().context("-o is required")?;
+    if crate::catalogue::is_catalogue(&args.inputs, &inputs, &output) {
+        return crate::catalogue::run_catalogue(args, &inputs, &output);
+    }
+    let input = &inputs[0];
+    let built = build(&args.flags, args.scratch.clone(), cancel_on_signal())?;
+    let networks = built.networks();
+    let options = &built.options;
+    let bars = Bars::new();
+    let result = pointclean_pipeline::clean_file(input, &output, &networks, options, &|e| bars.event(e));
+    bars.finish();
     let report = result?;
     if let Some(path) = &args.report {
-        let text = serde_json::to_string_pretty(&report).expect("report serialises");
-        std::fs::write(path, text + "\n").with_context(|| format!("{}", path.display()))?;
+        write_json(path, &report)?;
     }
+    summary(&report, args.flags.noise_class);
+    Ok(())
+}
+
+/// Writes `value` as pretty JSON to `path`.
+pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).expect("report serialises");
+    std::fs::write(path, text + "\n").with_context(|| format!("{}", path.display()))
+}
+
+/// The summary line of one file's run.
+pub fn summary(report: &Report, noise_class: u8) {
     let mode = match report.outlier_mode {
         Some(OutlierMode::Remove) => "removed".to_string(),
-        Some(OutlierMode::Classify) => format!("classified {}", args.noise_class),
+        Some(OutlierMode::Classify) => format!("classified {noise_class}"),
         Some(OutlierMode::Keep) => "kept".to_string(),
         None => "not looked for".to_string(),
     };
@@ -359,7 +496,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
             _ => format!("{:.2} passes per point", report.mean_passes),
         },
     };
-    let passes = passes + &left_alone(&report);
+    let passes = passes + &left_alone(report);
     if !report.stale_removed.is_empty() {
         eprintln!(
             "pointclean: clean: removed {} leftover(s) of an interrupted run: {}",
@@ -377,7 +514,7 @@ pub fn run(args: &CleanArgs) -> Result<()> {
             "pointclean: clean: {} points in {:.1} s: nothing to clean ({why}), {} written unchanged",
             report.points_in, report.seconds.total, report.points_out
         );
-        return Ok(());
+        return;
     }
     eprintln!(
         "pointclean: clean: {} points in {:.1} s ({:.0} points/s): {} outliers ({mode}), {} moved \
@@ -397,7 +534,6 @@ pub fn run(args: &CleanArgs) -> Result<()> {
             b as f64 / (1 << 20) as f64
         )),
     );
-    Ok(())
 }
 
 /// What the airborne rules left undenoised, for the summary line (empty for an object scan or where nothing was

@@ -17,6 +17,7 @@ macro_rules! println {
 }
 
 mod airborne;
+mod catalogue;
 mod clean;
 mod convert;
 mod evaluate;
@@ -55,6 +56,8 @@ enum Command {
     },
     /// Clean a cloud: outliers classified or removed, noise removed by the networks, every other attribute kept.
     Clean(Box<clean::CleanArgs>),
+    /// Plan a catalogue as independent jobs for an engine (GNU parallel, Slurm, Kubernetes), or show their state.
+    Plan(Box<catalogue::PlanArgs>),
     /// Convert between formats, keeping every attribute the target can hold (LAS↔LAS/LAZ is lossless).
     Convert {
         /// Input file (`-` for stdin: PLY or XYZ).
@@ -184,6 +187,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Info { files, json } => info::run(&files, json),
         Command::Clean(args) => clean::run(&args),
+        Command::Plan(args) => catalogue::plan(&args),
         Command::Convert {
             input,
             output,

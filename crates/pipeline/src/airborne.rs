@@ -73,7 +73,7 @@ pub const SURFACE_CLASSES: [u8; 6] = [2, 6, 9, 10, 11, 17];
 pub const OPEN_CLASSES: [u8; 4] = [0, 1, 7, 18];
 
 /// How a file's points get their roles.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RoleRules {
     /// The file is classified (some point has a class outside [`OPEN_CLASSES`]): classes decide.
     pub classified: bool,
@@ -140,7 +140,7 @@ pub fn volumetric(cloud: &Cloud, i: usize, cap: f64, scratch: &mut Scratch) -> b
 }
 
 /// The airborne noise tests ([module doc](self)), in metres.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AlsNoise {
     /// Radius of the vertical column around a point that the low test reads, in metres (narrow: on a slope a
     /// wider one reaches ground lower than a point just under the surface).
@@ -450,7 +450,7 @@ impl AirborneCounts {
 }
 
 /// How a run treats an airborne tile ([`Settings::airborne`]).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Airborne {
     /// The noise tests.
     pub noise: AlsNoise,
@@ -459,23 +459,34 @@ pub struct Airborne {
     /// The noise (file units) of the ground and of the other surfaces ([`role::group`]) where it passes the gate
     /// ([`surface_noise`]): those groups are denoised; `None`: left as they are.
     pub surface_noise: [Option<f64>; 2],
+    /// Some points' roles are read from their neighbourhood within r ([`role::GEOMETRY`]: an unclassified file).
+    pub geometry: bool,
 }
 
 impl Airborne {
-    /// The halo an airborne tile needs, in radii of `radius` (the cap of every neighbourhood the surfaces read):
-    /// a surface point's fit reads r, the roles and verdicts of the points there read r (the geometry rule) and
-    /// the noise tests' column.
+    /// The halo an airborne tile needs, in radii of `radius`: a surface point's fit reads out to its cap
+    /// ([`fit_reach`](Self::fit_reach), at most r), and the points there need their verdicts (the noise tests'
+    /// column) and, on an unclassified file, their roles (the geometry rule reads r).
     pub fn reach(&self, networks: &Networks, radius: f64) -> f64 {
-        let column = if networks.outliers.is_some() && radius > 0.0 {
+        if radius.is_nan() || radius <= 0.0 {
+            return 0.0;
+        }
+        let column = if networks.outliers.is_some() {
             self.noise.column_units() / radius
         } else {
             0.0
         };
         if networks.denoise.is_some() {
-            1.0 + column.max(1.0)
+            let roles = if self.geometry { 1.0 } else { 0.0 };
+            self.fit_reach(radius) / radius + column.max(roles)
         } else {
             column
         }
+    }
+
+    /// How far a surface point's fit reads, file units: the fit's cap at `radius` ([`SurfaceFit::cap`]).
+    pub fn fit_reach(&self, radius: f64) -> f64 {
+        self.fit.cap(radius, self.noise.metres_per_unit)
     }
 }
 
@@ -574,8 +585,8 @@ pub(crate) fn clean_tile(
         tile.tag
     };
     let denoise = networks.denoise.is_some();
-    // Verdicts and roles are needed out to r, where the core's fits read.
-    let margin = if denoise { r + eps } else { eps };
+    // Verdicts and roles are needed out to where the core's fits read.
+    let margin = if denoise { a.fit_reach(r) + eps } else { eps };
     let mut score = vec![f32::NAN; tile.core];
     let mut outlier = vec![false; n];
     if networks.outliers.is_some() {

@@ -26,6 +26,18 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// Reading or writing one of the run's own files (a manifest, a job's record, an input's digest).
+    #[error("{}: {source}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A catalogue's manifest does not fit what is on disk (an input changed, another model, no such job).
+    #[error("{0}")]
+    Plan(String),
     /// The options do not make a run.
     #[error("{0}")]
     Options(String),

@@ -12,7 +12,7 @@ use pointclean_spatial::linalg::solve;
 
 /// The surface denoiser's parameters (metres where lengths), calibrated on training-side tiles
 /// (`docs/MODELS.md`, "Airborne tiles").
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SurfaceFit {
     /// Neighbourhood sizes tried, increasing; the first is the reference whose residual the noise is read from.
     pub sizes: [usize; 4],

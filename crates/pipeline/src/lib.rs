@@ -18,8 +18,10 @@
 
 pub mod airborne;
 mod cancel;
+pub mod catalogue;
 mod checks;
 mod denoise;
+pub mod digest;
 mod error;
 pub mod height_fit;
 mod inflation;

@@ -33,7 +33,7 @@ pub fn default_network(stage: Stage) -> Result<Network> {
     };
     let (net, file) = ModelFile::from_bytes(json, weights.to_vec(), &Device::Cpu)?;
     check_stage(&file, stage, Path::new("default"))?;
-    Network::new(&net, file)
+    Ok(Network::new(&net, file)?.with_digest(crate::digest::model_digest(json, weights)))
 }
 
 fn check_stage(file: &ModelFile, stage: Stage, path: &Path) -> Result<()> {
@@ -52,7 +52,15 @@ fn check_stage(file: &ModelFile, stage: Stage, path: &Path) -> Result<()> {
 pub fn network_from_file(path: &Path, stage: Stage) -> Result<Network> {
     let (net, file) = ModelFile::load(path, &Device::Cpu)?;
     check_stage(&file, stage, path)?;
-    Network::new(&net, file)
+    let weights = path.with_extension("safetensors");
+    let read = |p: &Path| {
+        std::fs::read(p).map_err(|e| Error::File {
+            path: p.to_path_buf(),
+            source: e,
+        })
+    };
+    let digest = crate::digest::model_digest(&read(&weights.with_extension("json"))?, &read(&weights)?);
+    Ok(Network::new(&net, file)?.with_digest(digest))
 }
 
 /// The network of `stage` from a model name or directory: `default` (embedded), or a directory holding

@@ -9,6 +9,7 @@ use crate::error::Result;
 pub struct Network {
     net: Inference,
     file: ModelFile,
+    digest: String,
 }
 
 /// Patches cut and predicted per call (activations live per group inside [`Inference`], so this only sizes the
@@ -18,10 +19,23 @@ const BATCH: usize = 512;
 impl Network {
     /// Prepares `net` (as loaded with its `file`) for inference.
     pub fn new(net: &PcpNet, file: ModelFile) -> Result<Network> {
+        let digest = crate::digest::sha256_hex(&serde_json::to_vec(&file).unwrap_or_default());
         Ok(Network {
             net: Inference::new(net)?,
             file,
+            digest,
         })
+    }
+
+    /// The same network, identified by `digest` (the SHA-256 of its files, [`crate::models`]).
+    pub fn with_digest(self, digest: String) -> Network {
+        Network { digest, ..self }
+    }
+
+    /// SHA-256 (hex) of the model's files (JSON and weights) where it was loaded from them; else of its
+    /// description and seed. A catalogue's manifest records it, so that every job runs the planned model.
+    pub fn digest(&self) -> &str {
+        &self.digest
     }
 
     /// A network of architecture `config` with seeded random weights, labelled untrained: for tests and speed
@@ -36,7 +50,9 @@ impl Network {
                 ..TrainingInfo::default()
             },
         };
-        Network::new(&net, file)
+        let mut key = serde_json::to_vec(&file).unwrap_or_default();
+        key.extend_from_slice(&seed.to_le_bytes());
+        Ok(Network::new(&net, file)?.with_digest(crate::digest::sha256_hex(&key)))
     }
 
     /// The architecture.

@@ -13,7 +13,7 @@ use crate::tile::whole_cloud;
 /// `factor` times the cloud's typical such distance is an outlier too. It is a radius filter whose radius follows
 /// the cloud's own spacing: where outliers crowd a cloud they can also crowd the surface around the ones the
 /// network missed, which the isolation test, judging by the spacing around a point, then cannot see.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SpacingTest {
     /// Times the typical spacing beyond which a point is sparse.
     pub factor: f64,

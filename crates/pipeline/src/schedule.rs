@@ -21,7 +21,7 @@ use crate::noise::NoiseEstimate;
 /// second). More and longer passes remove more of heavy noise and roughen light noise (`docs/MODELS.md`), so both
 /// follow the noise, and so does the denoiser's patch radius ([`Knot::scale`]): a point whose scale lies between
 /// two of the knots' scales gets the blend of the two networks' displacements, weighted linearly.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PassSchedule {
     /// By increasing σ̂ / r.
     pub knots: Vec<Knot>,
@@ -46,7 +46,7 @@ pub struct PassSchedule {
 /// over a band of keys: the share grows from 0 to 1 as the key goes from `keys[0]` to `keys[1]` and falls back to
 /// 0 from `keys[2]` to `keys[3]`, so a point the knots give no passes stays where it is, and heavy noise (where
 /// the jet rounds edges off) keeps the knots' weights.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SparseJet {
     /// Ratios (16-point estimate / key) where the extra weight starts and where it is whole.
     pub ratio: (f64, f64),
@@ -80,7 +80,7 @@ impl SparseJet {
 }
 
 /// One point of a [`PassSchedule`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Knot {
     /// Noise estimate σ̂, in radii.
     pub noise: f64,

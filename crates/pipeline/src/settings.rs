@@ -17,7 +17,7 @@ pub struct Networks<'a> {
 }
 
 /// The per-point parameters of a run.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Settings {
     /// Patch radius, in file units.
     pub radius: f64,

@@ -6,6 +6,10 @@
 //! while loading, by the tile being loaded. The scratch directory is removed when the [`Spill`] (or the
 //! [`SpillWriter`], on error) is dropped.
 //!
+//! Halo-only points ([`SpillWriter::push_halo`]: points of a neighbouring file, read only for their neighbourhood)
+//! go to a second file per tile and are returned in the halo of every tile whose halo reaches them, their own
+//! included, never in a core.
+//!
 //! Spill file: a sequence of blocks `[u32 records][u32 compressed bytes][zstd(records × (u64 index, f64 x, y, z, u8
 //! tag))]`, little-endian. The tag is the caller's byte per point (the pipeline's point role), carried untouched.
 
@@ -27,6 +31,7 @@ const ZSTD_LEVEL: i32 = 1;
 pub struct SpillWriter {
     tiling: Tiling,
     dir: tempfile::TempDir,
+    /// Per slot: tile `t`'s core points at `t`, its halo-only points at `len + t`.
     buffers: Vec<Vec<u8>>,
     cap_records: usize,
     counts: Vec<u64>,
@@ -39,6 +44,7 @@ pub struct SpillWriter {
 pub struct Spill {
     tiling: Tiling,
     dir: tempfile::TempDir,
+    /// Records per slot (as [`SpillWriter`]'s buffers).
     counts: Vec<u64>,
     bytes_raw: u64,
     bytes_written: u64,
@@ -101,8 +107,9 @@ fn morton(extent: &crate::tiling::Bounds, p: &[f64; 3]) -> u64 {
     spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2
 }
 
-fn tile_path(dir: &Path, t: TileId) -> PathBuf {
-    dir.join(format!("tile-{t:08}.zst"))
+/// The spill file of `slot` (tile `t`'s core at `t`, its halo-only points at `tiles + t`).
+fn slot_path(dir: &Path, slot: usize) -> PathBuf {
+    dir.join(format!("slot-{slot:08}.zst"))
 }
 
 impl SpillWriter {
@@ -121,9 +128,9 @@ impl SpillWriter {
         Ok(SpillWriter {
             tiling,
             dir,
-            buffers: vec![Vec::new(); n],
+            buffers: vec![Vec::new(); 2 * n],
             cap_records,
-            counts: vec![0; n],
+            counts: vec![0; 2 * n],
             compressed: Vec::new(),
             bytes_raw: 0,
             bytes_written: 0,
@@ -138,6 +145,21 @@ impl SpillWriter {
     /// Bins one point with the caller's `tag` (returned with it by [`Spill::load`]).
     pub fn push_tagged(&mut self, original: u64, xyz: [f64; 3], tag: u8) -> Result<()> {
         let t = self.tiling.tile_of(&xyz);
+        self.push_slot(t, original, xyz, tag)
+    }
+
+    /// Bins a halo-only point: it is in the halo of every tile whose halo width reaches it (the tile whose box
+    /// holds it included) and in no core. Points beyond every halo are dropped.
+    pub fn push_halo(&mut self, original: u64, xyz: [f64; 3], tag: u8) -> Result<()> {
+        if self.tiling.extent_distance(&xyz) > self.tiling.halo_reach() {
+            return Ok(());
+        }
+        // Edge tiles reach to infinity: the tile whose box holds the point.
+        let t = self.tiling.tile_of(&xyz);
+        self.push_slot(self.tiling.len() + t, original, xyz, tag)
+    }
+
+    fn push_slot(&mut self, t: usize, original: u64, xyz: [f64; 3], tag: u8) -> Result<()> {
         let b = &mut self.buffers[t];
         if b.capacity() == 0 {
             b.reserve_exact(self.cap_records * RECORD);
@@ -180,7 +202,7 @@ impl SpillWriter {
         if raw.is_empty() {
             return Ok(());
         }
-        let path = tile_path(self.dir.path(), t);
+        let path = slot_path(self.dir.path(), t);
         let io = |e| Error::Io {
             path: path.clone(),
             source: e,
@@ -228,7 +250,7 @@ impl Spill {
 
     /// Core points of each tile.
     pub fn core_counts(&self) -> &[u64] {
-        &self.counts
+        &self.counts[..self.tiling.len()]
     }
 
     /// Bytes of records binned, and bytes on disk after compression.
@@ -241,12 +263,12 @@ impl Spill {
         self.dir.path()
     }
 
-    /// Decodes every record of tile `t`'s spill into `f` (in binning order).
-    fn scan(&self, t: TileId, mut f: impl FnMut(u64, [f64; 3], u8)) -> Result<()> {
+    /// Decodes every record of `slot`'s spill into `f` (in binning order).
+    fn scan(&self, t: usize, mut f: impl FnMut(u64, [f64; 3], u8)) -> Result<()> {
         if self.counts[t] == 0 {
             return Ok(());
         }
-        let path = tile_path(self.dir.path(), t);
+        let path = slot_path(self.dir.path(), t);
         let file = File::open(&path).map_err(|e| Error::Io {
             path: path.clone(),
             source: e,
@@ -307,14 +329,23 @@ impl Spill {
         })
     }
 
-    /// Tile `t`'s core and halo: every point within the tiling's halo width of the core.
+    /// Tile `t`'s core and halo: every point within the tiling's halo width of the core, and the halo-only
+    /// points within it.
     pub fn load(&self, t: TileId) -> Result<TilePoints> {
         let mut tile = self.load_core(t)?;
         let extent = self.tiling.extent();
         let mut halo: Vec<Binned> = Vec::new();
+        let halo_only = self.tiling.len();
+        self.scan(halo_only + t, |i, p, g| halo.push((morton(&extent, &p), i, p, g)))?;
+        let core = self.tiling.core_bounds(t);
         for n in self.tiling.neighbours(t) {
             self.scan(n, |i, p, g| {
                 if self.tiling.in_halo(t, &p) {
+                    halo.push((morton(&extent, &p), i, p, g));
+                }
+            })?;
+            self.scan(halo_only + n, |i, p, g| {
+                if core.distance(&p, self.tiling.dims()) <= self.tiling.halo_reach() {
                     halo.push((morton(&extent, &p), i, p, g));
                 }
             })?;

@@ -180,7 +180,8 @@ impl Tiling {
         self.extent
     }
 
-    fn dims(&self) -> usize {
+    /// Axes the grid cuts (2 for XY, 3 for XYZ).
+    pub fn dims(&self) -> usize {
         if self.mode == GridMode::Xy {
             2
         } else {
@@ -229,8 +230,14 @@ impl Tiling {
         b
     }
 
-    /// Slack on the halo distance covering the rounding of core borders.
-    fn halo_reach(&self) -> f64 {
+    /// Distance from `p` to the extent (0 inside), over the grid's axes.
+    pub fn extent_distance(&self, p: &[f64; 3]) -> f64 {
+        self.extent.distance(p, self.dims())
+    }
+
+    /// The halo width with the slack covering the rounding of core borders: the distance within which a point
+    /// is in a tile's halo.
+    pub fn halo_reach(&self) -> f64 {
         let span = self
             .extent
             .diagonal()

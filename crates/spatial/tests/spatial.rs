@@ -567,3 +567,55 @@ fn spill_tags_travel_with_their_points_into_core_and_halo() {
     }
     assert_eq!(seen as u64, n);
 }
+
+/// Halo-only points (a neighbouring file's, outside and inside the extent) come back in the halo of exactly the
+/// tiles whose halo width reaches them, never in a core; points beyond every halo are dropped.
+#[test]
+fn halo_only_points_join_exactly_the_halos_that_reach_them() {
+    let core_pts = random_points(3000, 8, 100.0, [0.0, 0.0, 0.0]);
+    let others = random_points(3000, 9, 160.0, [-30.0, -30.0, 0.0]);
+    let extent = Bounds::of(core_pts.iter().copied()).unwrap();
+    let halo = 6.0;
+    let tiling = Tiling::new(extent, 27.0, GridMode::Xy, halo).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let mut w = SpillWriter::new(tiling.clone(), Some(tmp.path()), 4096).unwrap();
+    for (i, p) in core_pts.iter().enumerate() {
+        w.push_tagged(i as u64, *p, 1).unwrap();
+    }
+    for (i, p) in others.iter().enumerate() {
+        w.push_halo((1 << 32) + i as u64, *p, 2).unwrap();
+    }
+    let spill = w.finish().unwrap();
+    assert_eq!(spill.core_counts().iter().sum::<u64>(), core_pts.len() as u64);
+    for t in 0..tiling.len() {
+        let tile = spill.load(t).unwrap();
+        assert!(
+            tile.original[..tile.core].iter().all(|&o| o < 1 << 32),
+            "a halo-only point in a core"
+        );
+        let core = tiling.core_bounds(t);
+        let reach = |p: &[f64; 3]| {
+            core.distance(p, 2) <= tiling.halo_reach() && tiling.extent_distance(p) <= tiling.halo_reach()
+        };
+        let mut want: Vec<u64> = others
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| reach(p))
+            .map(|(i, _)| (1 << 32) + i as u64)
+            .collect();
+        want.extend(
+            core_pts
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| tiling.in_halo(t, p))
+                .map(|(i, _)| i as u64),
+        );
+        want.sort_unstable();
+        let mut got = tile.original[tile.core..].to_vec();
+        got.sort_unstable();
+        assert_eq!(got, want, "halo of tile {t}");
+        for (k, &o) in tile.original.iter().enumerate() {
+            assert_eq!(tile.tag[k], if o < 1 << 32 { 1 } else { 2 });
+        }
+    }
+}

@@ -51,12 +51,13 @@ impl Target {
     }
 }
 
-/// Writes `output`: `input` read again, each point with its result from `merge`. `results`: how many results
-/// the merge holds (every point cleaned); `None` where the cloud passed through and every point is written as
-/// it was read.
+/// Writes `output`: `input` read again, each point with its result from `merge` (keyed by the run's index,
+/// `offset` + the index in the file). `results`: how many results the merge holds (every point cleaned); `None`
+/// where the cloud passed through and every point is written as it was read.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn write(
     input: &Path,
+    offset: u64,
     output: &Path,
     options: &CleanOptions,
     target: &Target,
@@ -83,7 +84,7 @@ pub(super) fn write(
         noise.clear();
         let skip = skipped(info, chunk, options.skip_classified);
         for i in 0..n {
-            let index = chunk.index[i];
+            let index = offset + chunk.index[i];
             let mut p = chunk.xyz[i];
             let mut score = if skip[i] { 1.0 } else { 0.0 };
             let mut out = false;

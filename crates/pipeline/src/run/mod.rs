@@ -36,10 +36,12 @@ mod scan;
 mod stale;
 mod workers;
 
+pub use plan::Prepared;
 pub use report::{peak_rss, AirborneReport, Event, OutlierCounts, Report, StageSeconds};
+pub use scan::InputFile;
 
 /// What happens to the points judged outliers.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum OutlierMode {
     /// Dropped from the output.
@@ -57,7 +59,7 @@ pub const NOISE_CLASSES: [u8; 2] = [7, 18];
 pub const SCORE_ATTRIBUTE: &str = "outlier_score";
 
 /// Whether a run treats its input as an airborne tile ([`crate::airborne`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AirborneMode {
     /// A LAS/LAZ file that is classified or holds multi-return pulses.
@@ -156,11 +158,23 @@ pub fn clean_file(
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Report> {
     let start = Instant::now();
-    let mode = outlier_mode(input, output, networks, options)?;
+    check_request(input, output, networks, options)?;
+    let prepared = prepare(&[input.to_path_buf()], networks, options, progress)?;
+    let mut report = clean_input(&prepared, 0, &[], output, networks, options, progress)?;
+    report.seconds.total = start.elapsed().as_secs_f64();
+    report.points_per_second = report.points_in as f64 / report.seconds.total.max(1e-9);
+    Ok(report)
+}
+
+/// Scans `inputs` as one cloud (in this order) and decides the run's settings: the first half of a run, shared
+/// by every file of a catalogue ([`crate::catalogue`]).
+pub fn prepare(
+    inputs: &[PathBuf],
+    networks: &Networks,
+    options: &CleanOptions,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<Prepared> {
     let mut report = Report {
-        input: input.to_path_buf(),
-        output: output.to_path_buf(),
-        outlier_mode: mode,
         iterations: if networks.denoise.is_some() {
             options.settings.iterations
         } else {
@@ -168,16 +182,44 @@ pub fn clean_file(
         },
         ..Report::default()
     };
-    let scan = scan::scan(input, options, progress, &mut report)?;
-    let count = scan.count;
-    let target = merge::Target::of(&scan.info, mode, options.scores)?;
+    let scan = scan::scan(inputs, options, progress, &mut report)?;
+    plan::prepare(networks, options, scan, report, progress)
+}
+
+/// Cleans file `k` of `prepared` into `output`, its halo read from the files `neighbours` (those within the halo
+/// of it): the second half of a run. The output appears only on success; its report counts this file alone.
+pub fn clean_input(
+    prepared: &Prepared,
+    k: usize,
+    neighbours: &[usize],
+    output: &Path,
+    networks: &Networks,
+    options: &CleanOptions,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<Report> {
+    let start = Instant::now();
+    let file = &prepared.files[k];
+    let mode = outlier_mode(&file.path, output, networks, options)?;
+    let mut report = Report {
+        input: file.path.clone(),
+        output: output.to_path_buf(),
+        outlier_mode: mode,
+        points_in: file.points,
+        skipped_classified: file.points - file.cleaned,
+        ..prepared.report.clone()
+    };
+    let info = pointclean_io::open(&file.path)?.info().clone();
+    let target = merge::Target::of(&info, mode, options.scores)?;
     let scratch = scratch_parent(options, output);
     report.stale_removed = stale::remove_stale(&scratch, output);
     let store = ResultStore::new(&scratch)?;
     let mut tiles = Vec::new();
-    if let Some(plan) = plan::plan(input, networks, options, scan, &mut report, progress)? {
+    if let Some(plan) = plan::Plan::for_file(prepared, k, options, progress)? {
+        report.tile_size = plan.tiling.tile_size();
         let spill = workers::bin(
-            input,
+            &prepared.files,
+            k,
+            neighbours,
             options,
             plan.rules.as_ref(),
             plan.tiling.clone(),
@@ -188,9 +230,10 @@ pub fn clean_file(
         tiles = workers::clean_tiles(&spill, networks, options, &plan, &store, progress, &mut report)?;
     }
     // A cloud that passed through has no results: every point is written as it was read.
-    let results = report.passed_through.is_none().then_some(count);
+    let results = prepared.settings.is_some().then_some(file.cleaned);
     merge::write(
-        input,
+        &file.path,
+        file.offset,
         output,
         options,
         &target,
@@ -205,8 +248,14 @@ pub fn clean_file(
     Ok(report)
 }
 
-/// What the run does with outliers (`None`: no outlier stage), once the request is checked: an output that is
-/// not the input, in a format its extension names, a stage to run, scores only with the outlier stage.
+/// Checks a request before any work: an output that is not the input, in a format its extension names, a stage
+/// to run, scores only with the outlier stage.
+pub fn check_request(input: &Path, output: &Path, networks: &Networks, options: &CleanOptions) -> Result<()> {
+    outlier_mode(input, output, networks, options).map(|_| ())
+}
+
+/// What the run does with outliers (`None`: no outlier stage), once the request is checked
+/// ([`check_request`]).
 fn outlier_mode(
     input: &Path,
     output: &Path,

@@ -1,13 +1,14 @@
 //! From the scan to the tiles: the airborne roles and units, the patch radius, the surfaces' noise (airborne) or
-//! the cloud-wide checks (object scans), the halo and the tiling. A cloud with nothing to clean (one point, every
-//! point in one place, too few points to read a density from) gets no plan and passes through unchanged.
+//! the cloud-wide checks (object scans) and the halo, for the whole run ([`Prepared`]); then each file's tiling
+//! ([`Plan::for_file`]). A cloud with nothing to clean (one point, every point in one place, too few points to
+//! read a density from) gets no settings and passes through unchanged.
 
 use std::path::Path;
 use std::time::Instant;
 
 use pointclean_spatial::{Bounds, GridMode, RadiusChoice, RadiusPolicy, TileBudget, Tiling};
 
-use super::scan::{Record, Scan};
+use super::scan::{InputFile, Record, Scan};
 use super::{AirborneReport, CleanOptions, Event, Report, AUTO_BALL_PATCHES, BYTES_PER_POINT};
 use crate::airborne::{self, role, Airborne, AlsNoise, RoleRules, SURFACE_CLASSES};
 use crate::error::{Error, Result};
@@ -15,7 +16,24 @@ use crate::height_fit::SurfaceFit;
 use crate::reach::Reach;
 use crate::settings::{Networks, Settings};
 
-/// How the tiles are cleaned.
+/// What a run decides from its scan, for every file it cleans: serialised in a catalogue's manifest, so that a
+/// job run anywhere cleans its file exactly as the whole run would.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Prepared {
+    /// The inputs, in the run's order.
+    pub files: Vec<InputFile>,
+    /// The settings every tile runs (radius resolved); `None`: the cloud passes through
+    /// ([`Report::passed_through`] says why).
+    pub settings: Option<Settings>,
+    /// The roles of an airborne tile's points; `None` for an object scan.
+    pub rules: Option<RoleRules>,
+    /// Halo width, file units.
+    pub halo: f64,
+    /// The run-wide part of each file's report (radius, checks, scan seconds).
+    pub report: Report,
+}
+
+/// How one file's tiles are cleaned.
 pub(super) struct Plan {
     /// The settings every tile runs (radius resolved; threads per tile set by the workers).
     pub settings: Settings,
@@ -29,16 +47,71 @@ pub(super) struct Plan {
     pub count: u64,
 }
 
-/// The plan for the scanned cloud; `None` where there is nothing to clean (no point, or a radius that cannot be
-/// read from the density: then [`Report::passed_through`] says why).
-pub(super) fn plan(
+impl Plan {
+    /// The tiles of file `k` of `prepared` (its points cleaned, with `prepared`'s halo); `None` where the run
+    /// passes through or the file has no point to clean.
+    pub(super) fn for_file(
+        prepared: &Prepared,
+        k: usize,
+        options: &CleanOptions,
+        progress: &(dyn Fn(Event) + Sync),
+    ) -> Result<Option<Plan>> {
+        let file = &prepared.files[k];
+        let (Some(settings), Some(extent)) = (&prepared.settings, file.bounds()) else {
+            return Ok(None);
+        };
+        let (tiling, planned) = tiling(options, extent, file.cleaned, prepared.halo)?;
+        progress(Event::Note(format!(
+            "{}: {} tile(s) of {:.3}",
+            file.path.display(),
+            tiling.len(),
+            tiling.tile_size()
+        )));
+        Ok(Some(Plan {
+            settings: settings.clone(),
+            tiling,
+            planned,
+            rules: prepared.rules.clone(),
+            count: file.cleaned,
+        }))
+    }
+}
+
+/// The run's settings from its scan (see [`Prepared`]); where there is nothing to clean (no point, or a radius
+/// that cannot be read from the density) `settings` is `None` and [`Report::passed_through`] says why.
+pub(super) fn prepare(
+    networks: &Networks,
+    options: &CleanOptions,
+    scan: Scan,
+    mut report: Report,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<Prepared> {
+    let input = scan.files[0].path.clone();
+    let mut prepared = Prepared {
+        files: scan.files.clone(),
+        settings: None,
+        rules: None,
+        halo: 0.0,
+        report: Report::default(),
+    };
+    if let Some((settings, rules)) = settings(&input, networks, options, scan, &mut report, progress)? {
+        prepared.halo = report.halo;
+        prepared.settings = Some(settings);
+        prepared.rules = rules;
+    }
+    prepared.report = report;
+    Ok(prepared)
+}
+
+/// The settings and roles for the scanned cloud; `None` where there is nothing to clean.
+fn settings(
     input: &Path,
     networks: &Networks,
     options: &CleanOptions,
     mut scan: Scan,
     report: &mut Report,
     progress: &(dyn Fn(Event) + Sync),
-) -> Result<Option<Plan>> {
+) -> Result<Option<(Settings, Option<RoleRules>)>> {
     let rules = scan.facts.airborne(options).then(|| RoleRules {
         classified: scan.facts.classified(),
         surface_classes: options
@@ -46,7 +119,7 @@ pub(super) fn plan(
             .clone()
             .unwrap_or_else(|| SURFACE_CLASSES.to_vec()),
     });
-    let metres_per_unit = airborne_report(options, &scan, rules.as_ref(), report);
+    let metres_per_unit = airborne_report(options, &scan, rules.as_ref(), report)?;
     // The sample's share of the points it was drawn from (1 up to 400k points).
     let fraction = scan.sample.len() as f64 / scan.count.max(1) as f64;
     let points = AUTO_BALL_PATCHES
@@ -57,7 +130,6 @@ pub(super) fn plan(
     if let Some(rules) = &rules {
         surfaces_only(&mut scan.sample, &scan.sample_records, rules, points as f64 * fraction);
     }
-    let count = scan.count;
     let Some(extent) = scan.bounds else {
         return Ok(None);
     };
@@ -87,35 +159,33 @@ pub(super) fn plan(
     report.outlier_radius = networks.outliers.map_or(0.0, |n| settings.outlier_patch_radius(n));
     let halo = Reach::of(networks, &settings).halo(choice.radius) * (1.0 + 1e-6) + choice.radius * 1e-6;
     report.halo = halo;
-    let (tiling, planned) = tiling(options, extent, count, halo)?;
-    report.tile_size = tiling.tile_size();
     let outlier_patches = if networks.outliers.is_some() && report.outlier_radius != choice.radius {
         format!(" (outlier patches {:.6})", report.outlier_radius)
     } else {
         String::new()
     };
     progress(Event::Note(format!(
-        "radius {:.6} ({}){outlier_patches}, halo {:.6}, {} tile(s) of {:.3}",
-        choice.radius,
-        choice.reason,
-        halo,
-        tiling.len(),
-        report.tile_size
+        "radius {:.6} ({}){outlier_patches}, halo {:.6}",
+        choice.radius, choice.reason, halo,
     )));
-    Ok(Some(Plan {
-        settings,
-        tiling,
-        planned,
-        rules,
-        count,
-    }))
+    Ok(Some((settings, rules)))
 }
 
 /// Starts the report's airborne block where the file is an airborne tile; the metres per file unit (from the
-/// option, else the CRS, else 1).
-fn airborne_report(options: &CleanOptions, scan: &Scan, rules: Option<&RoleRules>, report: &mut Report) -> f64 {
+/// option, else the CRS, else 1), which every file of a catalogue must share.
+fn airborne_report(options: &CleanOptions, scan: &Scan, rules: Option<&RoleRules>, report: &mut Report) -> Result<f64> {
     let (metres_per_unit, unit_source) =
-        pointclean_io::crs::resolve_metres_per_unit(options.metres_per_unit, scan.info.las_header.as_ref());
+        pointclean_io::crs::resolve_metres_per_unit(options.metres_per_unit, scan.infos[0].las_header.as_ref());
+    for (file, info) in scan.files.iter().zip(&scan.infos) {
+        let path = &file.path;
+        let (m, _) = pointclean_io::crs::resolve_metres_per_unit(options.metres_per_unit, info.las_header.as_ref());
+        if m != metres_per_unit {
+            return Err(Error::Options(format!(
+                "{}: its unit is {m} m, the first input's {metres_per_unit} m: a catalogue is one cloud in one unit",
+                path.display()
+            )));
+        }
+    }
     if let Some(rules) = rules {
         report.airborne = Some(AirborneReport {
             classified: rules.classified,
@@ -125,7 +195,7 @@ fn airborne_report(options: &CleanOptions, scan: &Scan, rules: Option<&RoleRules
             ..AirborneReport::default()
         });
     }
-    metres_per_unit
+    Ok(metres_per_unit)
 }
 
 /// An airborne tile's radius is its surfaces': the sample keeps the points that may move, where they are at least
@@ -211,6 +281,7 @@ fn airborne_settings(
         },
         fit,
         surface_noise,
+        geometry: !rules.classified,
     }
 }
 

@@ -21,10 +21,19 @@ pub enum Event {
     Advance(u64),
     /// A sentence worth showing (the radius chosen, the tiling).
     Note(String),
+    /// A file of a catalogue is written.
+    FileDone {
+        /// Files done so far.
+        done: usize,
+        /// Files in the run.
+        files: usize,
+        /// Its report.
+        report: Box<Report>,
+    },
 }
 
 /// Counts and timings of a run (`--report`).
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct Report {
     /// The input.
     pub input: PathBuf,
@@ -95,7 +104,7 @@ pub struct Report {
 }
 
 /// What the airborne rules did in a run ([`Report::airborne`]).
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct AirborneReport {
     /// The file is classified: classes decided what was denoised (else returns and geometry did).
     pub classified: bool,
@@ -128,7 +137,7 @@ pub struct AirborneReport {
 }
 
 /// Who flagged a run's outliers ([`Report::outliers_by`]); they sum to [`Report::outliers`].
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct OutlierCounts {
     /// Flagged by the outlier network.
     pub network: u64,
@@ -141,7 +150,7 @@ pub struct OutlierCounts {
 }
 
 /// Wall-clock seconds per stage, and summed worker seconds per step of the clean stage.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct StageSeconds {
     /// Bounds and sample.
     pub scan: f64,

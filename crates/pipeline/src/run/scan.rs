@@ -1,7 +1,9 @@
 //! The first read of a run: bounds, count, a sample (for the radius and the cloud-wide checks), the classes and
-//! returns that make a file an airborne tile, and full-density windows where its surfaces' noise is read.
+//! returns that make a file an airborne tile, and full-density windows where its surfaces' noise is read. A
+//! catalogue's files are read one after another as one cloud: a point's index is its file's offset plus its index
+//! in the file, so the scan is the one their concatenation would get.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
@@ -17,10 +19,34 @@ use crate::Cancel;
 /// The sample holds between this many and twice as many points (every point of a smaller file).
 const SAMPLE: usize = 200_000;
 
+/// What the scan found in one file of the run.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct InputFile {
+    /// The file.
+    pub path: PathBuf,
+    /// The run's index of its first point (the points of the files before it).
+    pub offset: u64,
+    /// Points read.
+    pub points: u64,
+    /// Points cleaned (not skipped).
+    pub cleaned: u64,
+    /// XY(Z) bounds of the points cleaned, `[min, max]`; `None` when there are none.
+    pub bounds: Option<[[f64; 3]; 2]>,
+}
+
+impl InputFile {
+    /// The bounds of the points cleaned.
+    pub fn bounds(&self) -> Option<Bounds> {
+        self.bounds.map(|[min, max]| Bounds { min, max })
+    }
+}
+
 /// What the scan found.
 pub(super) struct Scan {
-    /// The input's description.
-    pub info: SourceInfo,
+    /// Each input's description (the first one's CRS is the run's).
+    pub infos: Vec<SourceInfo>,
+    /// Each input file.
+    pub files: Vec<InputFile>,
     /// Bounds of the points cleaned; `None` when there are none.
     pub bounds: Option<Bounds>,
     /// Points cleaned (not skipped).
@@ -35,9 +61,9 @@ pub(super) struct Scan {
     pub window_points: Vec<([f64; 3], Record)>,
 }
 
-/// Reads `input` once (see the module doc), counting what it read into `report`.
+/// Reads `inputs` once, one after another (see the module doc), counting what it read into `report`.
 pub(super) fn scan(
-    input: &Path,
+    inputs: &[PathBuf],
     options: &CleanOptions,
     progress: &(dyn Fn(Event) + Sync),
     report: &mut Report,
@@ -49,51 +75,82 @@ pub(super) fn scan(
     let mut sample: Vec<[f64; 3]> = Vec::new();
     let mut sample_records: Vec<Record> = Vec::new();
     let mut facts = RecordFacts::default();
-    let mut windows: Option<Option<Windows>> = None;
     let mut window_points = Vec::new();
     progress(Event::Stage {
         name: "scan",
         total: None,
     });
-    let info = stream(input, options.chunk_points, &options.cancel, |info, chunk| {
-        let skip = skipped(info, chunk, options.skip_classified);
-        let records = facts.read(info, chunk, wanted);
-        let windows = windows.get_or_insert_with(|| Windows::of(info, wanted));
-        for (i, p) in chunk.xyz.iter().enumerate() {
-            if skip[i] {
-                skipped_count += 1;
-                continue;
+    let infos = inputs
+        .iter()
+        .map(|p| Ok(pointclean_io::open(p)?.info().clone()))
+        .collect::<Result<Vec<SourceInfo>>>()?;
+    let windows = Windows::over(&infos, wanted);
+    let mut files = Vec::with_capacity(inputs.len());
+    for path in inputs {
+        let mut file = InputFile {
+            path: path.clone(),
+            offset: report.points_in,
+            points: 0,
+            cleaned: 0,
+            bounds: None,
+        };
+        let mut file_bounds: Option<Bounds> = None;
+        stream(path, options.chunk_points, &options.cancel, |info, chunk| {
+            let skip = skipped(info, chunk, options.skip_classified);
+            let records = facts.read(info, chunk, wanted);
+            for (i, p) in chunk.xyz.iter().enumerate() {
+                if skip[i] {
+                    skipped_count += 1;
+                    continue;
+                }
+                match &mut file_bounds {
+                    Some(b) => b.extend(*p),
+                    None => file_bounds = Bounds::of([*p]),
+                }
+                file.cleaned += 1;
+                if let (Some(w), Some(r)) = (&windows, &records) {
+                    if w.holds(p) && window_points.len() < WINDOW_POINTS {
+                        window_points.push((*p, r[i]));
+                    }
+                }
+                if count.is_multiple_of(stride) {
+                    sample.push(*p);
+                    if let Some(r) = &records {
+                        sample_records.push(r[i]);
+                    }
+                    if sample.len() >= 2 * SAMPLE {
+                        stride *= 2;
+                        halve(&mut sample);
+                        halve(&mut sample_records);
+                    }
+                }
+                count += 1;
             }
+            file.points += chunk.len() as u64;
+            report.points_in += chunk.len() as u64;
+            progress(Event::Advance(chunk.len() as u64));
+            Ok(())
+        })?;
+        if let Some(b) = file_bounds {
+            file.bounds = Some([b.min, b.max]);
             match &mut bounds {
-                Some(b) => b.extend(*p),
-                None => bounds = Bounds::of([*p]),
-            }
-            if let (Some(w), Some(r)) = (&*windows, &records) {
-                if w.holds(p) && window_points.len() < WINDOW_POINTS {
-                    window_points.push((*p, r[i]));
+                Some(all) => {
+                    all.extend(b.min);
+                    all.extend(b.max);
                 }
+                None => bounds = Some(b),
             }
-            if count.is_multiple_of(stride) {
-                sample.push(*p);
-                if let Some(r) = &records {
-                    sample_records.push(r[i]);
-                }
-                if sample.len() >= 2 * SAMPLE {
-                    stride *= 2;
-                    halve(&mut sample);
-                    halve(&mut sample_records);
-                }
-            }
-            count += 1;
         }
-        report.points_in += chunk.len() as u64;
-        progress(Event::Advance(chunk.len() as u64));
-        Ok(())
-    })?;
+        files.push(file);
+    }
     report.skipped_classified = skipped_count;
     report.seconds.scan = t.elapsed().as_secs_f64();
+    if infos.is_empty() {
+        return Err(Error::Options("no input".into()));
+    }
     Ok(Scan {
-        info,
+        infos,
+        files,
         bounds,
         count,
         sample,
@@ -185,16 +242,24 @@ pub(super) struct Windows {
 impl Windows {
     const GRID: usize = 32;
 
-    pub(super) fn of(info: &SourceInfo, wanted: bool) -> Option<Windows> {
-        let header = info.las_header.as_ref().filter(|_| wanted)?;
-        let b = header.bounds();
-        let span = [b.max.x - b.min.x, b.max.y - b.min.y];
+    /// The windows over LAS files' headers (their bounds and counts together, as one cloud's); `None` unless
+    /// `wanted` and every file is LAS.
+    pub(super) fn over(infos: &[SourceInfo], wanted: bool) -> Option<Windows> {
+        let (mut min, mut max, mut n) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2], 0u64);
+        for info in infos {
+            let header = info.las_header.as_ref().filter(|_| wanted)?;
+            let b = header.bounds();
+            min = [min[0].min(b.min.x), min[1].min(b.min.y)];
+            max = [max[0].max(b.max.x), max[1].max(b.max.y)];
+            n += header.number_of_points();
+        }
+        let span = [max[0] - min[0], max[1] - min[1]];
         if !(span[0] >= 0.0 && span[1] >= 0.0 && span.iter().all(|s| s.is_finite())) {
             return None;
         }
-        let n = header.number_of_points().max(1) as f64;
+        let n = n.max(1) as f64;
         Some(Windows {
-            min: [b.min.x, b.min.y],
+            min,
             cell: span.map(|s| (s / Self::GRID as f64).max(f64::MIN_POSITIVE)),
             share: (WINDOW_POINTS as f64 / n).min(1.0),
         })

@@ -11,7 +11,7 @@ use crossbeam_channel::bounded;
 use pointclean_spatial::{Spill, SpillWriter, Tiling};
 
 use super::plan::Plan;
-use super::scan::{records, skipped, stream};
+use super::scan::{records, skipped, stream, InputFile};
 use super::{CleanOptions, Event, OutlierCounts, Report};
 use crate::airborne::{role, RoleRules};
 use crate::error::{Error, Result};
@@ -19,10 +19,14 @@ use crate::results::{PointResult, ResultStore};
 use crate::settings::{Networks, Settings};
 use crate::tile::{clean_tile, TileInput, TileStats};
 
-/// Reads `input` again and bins every point that is cleaned into its tile of `tiling`, with its role tag (on an
-/// airborne tile, from `rules`).
+/// Reads file `core` of `files` again and bins every point of it that is cleaned into its tile of `tiling`, with
+/// its role tag (on an airborne tile, from `rules`); then the points of the `neighbours` within the halo, as
+/// halo-only points. Indices are the run's (file offset + index in the file).
+#[allow(clippy::too_many_arguments)]
 pub(super) fn bin(
-    input: &Path,
+    files: &[InputFile],
+    core: usize,
+    neighbours: &[usize],
     options: &CleanOptions,
     rules: Option<&RoleRules>,
     tiling: Tiling,
@@ -31,33 +35,51 @@ pub(super) fn bin(
     report: &mut Report,
 ) -> Result<Spill> {
     let t = Instant::now();
+    let total = std::iter::once(core)
+        .chain(neighbours.iter().copied())
+        .map(|k| files[k].points)
+        .sum();
     progress(Event::Stage {
         name: "bin",
-        total: Some(report.points_in),
+        total: Some(total),
     });
     let mut writer = SpillWriter::new(tiling, Some(scratch), 64 << 20)?;
-    let (mut idx, mut pts, mut tags) = (Vec::new(), Vec::new(), Vec::new());
-    stream(input, options.chunk_points, &options.cancel, |info, chunk| {
-        let skip = skipped(info, chunk, options.skip_classified);
-        let records = rules.and_then(|_| records(info, chunk));
-        idx.clear();
-        pts.clear();
-        tags.clear();
-        for i in (0..chunk.len()).filter(|&i| !skip[i]) {
-            idx.push(chunk.index[i]);
-            pts.push(chunk.xyz[i]);
-            tags.push(match (rules, &records) {
-                (Some(rules), Some(r)) => rules.tag(r[i].0, r[i].1),
-                _ => role::ANY,
-            });
-        }
-        writer.extend_tagged(&idx, &pts, &tags)?;
-        progress(Event::Advance(chunk.len() as u64));
-        Ok(())
-    })?;
+    for k in std::iter::once(core).chain(neighbours.iter().copied()) {
+        bin_file(&files[k], k == core, options, rules, &mut writer, progress)?;
+    }
     let spill = writer.finish()?;
     report.seconds.bin = t.elapsed().as_secs_f64();
     Ok(spill)
+}
+
+/// Bins the points of `file` that are cleaned: into their tiles' cores where `core`, else as halo-only points.
+fn bin_file(
+    file: &InputFile,
+    core: bool,
+    options: &CleanOptions,
+    rules: Option<&RoleRules>,
+    writer: &mut SpillWriter,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<()> {
+    stream(&file.path, options.chunk_points, &options.cancel, |info, chunk| {
+        let skip = skipped(info, chunk, options.skip_classified);
+        let records = rules.and_then(|_| records(info, chunk));
+        for i in (0..chunk.len()).filter(|&i| !skip[i]) {
+            let tag = match (rules, &records) {
+                (Some(rules), Some(r)) => rules.tag(r[i].0, r[i].1),
+                _ => role::ANY,
+            };
+            let index = file.offset + chunk.index[i];
+            if core {
+                writer.push_tagged(index, chunk.xyz[i], tag)?;
+            } else {
+                writer.push_halo(index, chunk.xyz[i], tag)?;
+            }
+        }
+        progress(Event::Advance(chunk.len() as u64));
+        Ok(())
+    })?;
+    Ok(())
 }
 
 /// Cleans every tile of `spill` that holds points into `store`; the tiles, for the merge. Fills the report's

@@ -1,0 +1,244 @@
+//! The manifest (`plan.json`): what a catalogue run decided from its scan, the inputs' digests, the model's and
+//! the jobs, each a file with the neighbours its halo reads. A job run from it cleans its file exactly as the
+//! whole catalogue would ([`super::run_job`]).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::index;
+use crate::digest::file_digest;
+use crate::error::{Error, Result};
+use crate::run::{self, CleanOptions, Event, OutlierMode, Prepared};
+use crate::settings::Networks;
+
+/// The manifest's format; a manifest of another is refused.
+pub const MANIFEST_FORMAT: u32 = 1;
+
+/// A catalogue's plan (see the module doc).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Manifest {
+    /// [`MANIFEST_FORMAT`].
+    pub format: u32,
+    /// The pointclean version that wrote it.
+    pub version: String,
+    /// Each input's size and digest, as `prepared.files`.
+    pub inputs: Vec<InputDigest>,
+    /// The run's decisions: files, settings, roles, halo, the run-wide report.
+    pub prepared: Prepared,
+    /// What the outputs hold.
+    pub output: OutputSettings,
+    /// The networks the jobs must run.
+    pub models: ModelRecord,
+    /// The jobs: one per input.
+    pub jobs: Vec<Job>,
+}
+
+/// An input's size and SHA-256 when it was planned.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct InputDigest {
+    /// Bytes.
+    pub bytes: u64,
+    /// SHA-256, hex.
+    pub sha256: String,
+}
+
+/// The options that decide what an output holds (everything else a job needs is in [`Prepared`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OutputSettings {
+    /// Outlier handling; `None`: by the output's format.
+    pub outliers: Option<OutlierMode>,
+    /// Class of outliers in classify mode.
+    pub noise_class: u8,
+    /// Withheld flag on outliers.
+    pub withheld: bool,
+    /// The score attribute.
+    pub scores: bool,
+    /// Points already classified as noise pass through.
+    pub skip_classified: bool,
+}
+
+impl OutputSettings {
+    /// The output settings of `options`.
+    pub fn of(options: &CleanOptions) -> OutputSettings {
+        OutputSettings {
+            outliers: options.outliers,
+            noise_class: options.noise_class,
+            withheld: options.withheld,
+            scores: options.scores,
+            skip_classified: options.skip_classified,
+        }
+    }
+
+    /// `options` with these output settings.
+    pub fn apply(&self, options: &CleanOptions) -> CleanOptions {
+        CleanOptions {
+            outliers: self.outliers,
+            noise_class: self.noise_class,
+            withheld: self.withheld,
+            scores: self.scores,
+            skip_classified: self.skip_classified,
+            ..options.clone()
+        }
+    }
+}
+
+/// The networks of a plan: how the caller named them (opaque here, e.g. the CLI's `--model` flags) and their
+/// digests ([`crate::Network::digest`]); `None` where a stage does not run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelRecord {
+    /// How the caller names the model, to load it again.
+    pub source: serde_json::Value,
+    /// Digest of the outlier network.
+    pub outliers: Option<String>,
+    /// Digest of the denoiser.
+    pub denoise: Option<String>,
+}
+
+impl ModelRecord {
+    /// The record of `networks`, named by `source`.
+    pub fn of(networks: &Networks, source: serde_json::Value) -> ModelRecord {
+        ModelRecord {
+            source,
+            outliers: networks.outliers.map(|n| n.digest().to_string()),
+            denoise: networks.denoise.map(|n| n.digest().to_string()),
+        }
+    }
+
+    /// Refuses `networks` unless they are the planned ones.
+    pub fn check(&self, networks: &Networks) -> Result<()> {
+        let now = ModelRecord::of(networks, self.source.clone());
+        if now != *self {
+            return Err(Error::Plan(format!(
+                "the networks loaded ({:?} / {:?}) are not the planned ones ({:?} / {:?}); plan again or give the \
+                 planned model",
+                now.outliers, now.denoise, self.outliers, self.denoise
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// One job: an input, its output, and the inputs its halo reads.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Job {
+    /// Index into the manifest's inputs.
+    pub input: usize,
+    /// Where its output goes.
+    pub output: PathBuf,
+    /// The inputs within the halo of it (indices).
+    pub neighbours: Vec<usize>,
+}
+
+/// Scans `inputs` as one catalogue (in path order; each with its output in `outputs`) and plans one job per
+/// file. `model_source` is how the caller names the model ([`ModelRecord::source`]).
+pub fn plan(
+    inputs: &[PathBuf],
+    outputs: &[PathBuf],
+    networks: &Networks,
+    options: &CleanOptions,
+    model_source: serde_json::Value,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<Manifest> {
+    let (inputs, outputs) = super::ordered(inputs, outputs)?;
+    for (i, o) in inputs.iter().zip(&outputs) {
+        run::check_request(i, o, networks, options)?;
+    }
+    let prepared = run::prepare(&inputs, networks, options, progress)?;
+    let digests = inputs
+        .iter()
+        .map(|p| file_digest(p).map(|(bytes, sha256)| InputDigest { bytes, sha256 }))
+        .collect::<Result<Vec<_>>>()?;
+    let neighbours = index::neighbours(&prepared.files, prepared.halo);
+    let jobs = outputs
+        .into_iter()
+        .zip(neighbours)
+        .enumerate()
+        .map(|(input, (output, neighbours))| Job {
+            input,
+            output,
+            neighbours,
+        })
+        .collect();
+    Ok(Manifest {
+        format: MANIFEST_FORMAT,
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        inputs: digests,
+        prepared,
+        output: OutputSettings::of(options),
+        models: ModelRecord::of(networks, model_source),
+        jobs,
+    })
+}
+
+impl Manifest {
+    /// Writes the manifest to `path` (complete or not at all).
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(|e| Error::Internal(e.to_string()))? + "\n";
+        write_atomically(path, text.as_bytes())
+    }
+
+    /// Reads a manifest.
+    pub fn read(path: &Path) -> Result<Manifest> {
+        let text = std::fs::read(path).map_err(|e| Error::File {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        let m: Manifest = serde_json::from_slice(&text)
+            .map_err(|e| Error::Plan(format!("{}: not a pointclean plan ({e})", path.display())))?;
+        if m.format != MANIFEST_FORMAT {
+            return Err(Error::Plan(format!(
+                "{}: plan format {} (this build reads {MANIFEST_FORMAT}); plan again",
+                path.display(),
+                m.format
+            )));
+        }
+        if m.inputs.len() != m.prepared.files.len() || m.jobs.iter().any(|j| j.input >= m.inputs.len()) {
+            return Err(Error::Plan(format!(
+                "{}: the plan's inputs and jobs disagree",
+                path.display()
+            )));
+        }
+        Ok(m)
+    }
+
+    /// Job `n`, or an error naming the range.
+    pub fn job(&self, n: usize) -> Result<&Job> {
+        self.jobs.get(n).ok_or_else(|| {
+            Error::Plan(format!(
+                "job {n}: the plan has {} job(s), numbered 0 to {}",
+                self.jobs.len(),
+                self.jobs.len().saturating_sub(1)
+            ))
+        })
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file beside it, renamed into place.
+pub(super) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let io = |e: std::io::Error| Error::File {
+        path: path.to_path_buf(),
+        source: e,
+    };
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".pointclean-")
+        .suffix(".partial")
+        .tempfile_in(dir)
+        .map_err(io)?;
+    std::io::Write::write_all(&mut tmp, bytes).map_err(io)?;
+    // Readable by the others a shared file system serves (a temporary file is private).
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        tmp.as_file()
+            .set_permissions(std::fs::Permissions::from_mode(0o644))
+            .map_err(io)?;
+    }
+    tmp.as_file().sync_all().map_err(io)?;
+    tmp.persist(path).map_err(|e| io(e.error))?;
+    Ok(())
+}

@@ -192,26 +192,7 @@ pub fn set_iterations(settings: &mut Settings, value: &str, step: f64) -> Result
 
 /// Parses `auto`, `5%`, `0.5`.
 pub fn parse_radius(s: &str) -> Result<RadiusPolicy> {
-    let s = s.trim();
-    if s.eq_ignore_ascii_case("auto") {
-        return Ok(RadiusPolicy::Auto);
-    }
-    let (num, rel) = match s.strip_suffix('%') {
-        Some(n) => (n, true),
-        None => (s, false),
-    };
-    let v: f64 = num
-        .trim()
-        .parse()
-        .with_context(|| format!("--radius {s}: expected auto, N% or a length"))?;
-    if !(v > 0.0 && v.is_finite()) {
-        bail!("--radius {s}: must be positive");
-    }
-    Ok(if rel {
-        RadiusPolicy::Relative(v / 100.0)
-    } else {
-        RadiusPolicy::Absolute(v)
-    })
+    RadiusPolicy::parse(s).map_err(|e| anyhow::anyhow!("--radius {e}"))
 }
 
 /// Parses `2GiB`, `512MiB`, `100000`.

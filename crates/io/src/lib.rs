@@ -46,6 +46,7 @@ mod format;
 mod guard;
 mod high_returns;
 pub mod las;
+pub mod memory;
 pub mod mesh;
 mod output;
 pub mod ply;

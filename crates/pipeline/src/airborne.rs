@@ -605,6 +605,7 @@ pub(crate) fn clean_tile(
         }
     }
     let mut pos = tile.xyz[..tile.core].to_vec();
+    let mut passes = vec![0.0; tile.core];
     cancel.check()?;
     if denoise {
         let surface = surface_points(tile, tags, margin, r, s.threads, &mut stats.airborne);
@@ -632,7 +633,10 @@ pub(crate) fn clean_tile(
             for (c, h) in core.iter().zip(heights) {
                 let i = members[*c];
                 match h {
-                    Some(z) => pos[i][2] = z,
+                    Some(z) => {
+                        pos[i][2] = z;
+                        passes[i] = 1.0;
+                    }
                     None => stats.airborne.left_by_fit += 1,
                 }
             }
@@ -645,6 +649,7 @@ pub(crate) fn clean_tile(
             xyz: pos,
             score,
             outlier,
+            passes,
         },
         stats,
     ))

@@ -63,7 +63,7 @@ pub(crate) fn denoise(
     net: &Network,
     s: &Settings,
     reach: &Reach,
-    pos: &mut [[f64; 3]],
+    out: Out,
     cancel: &Cancel,
     stats: &mut TileStats,
 ) -> Result<()> {
@@ -91,8 +91,14 @@ pub(crate) fn denoise(
             break;
         }
     }
-    blend_jets(tile, &m, &per, &cur, s, pos, stats);
+    blend_jets(tile, &m, &per, &cur, s, out, stats);
     Ok(())
+}
+
+/// Where [`denoise`] writes each core point's result: its position and its passes.
+pub(crate) struct Out<'a> {
+    pub pos: &'a mut [[f64; 3]],
+    pub passes: &'a mut [f32],
 }
 
 /// Each member's passes, step, patch scale and jet from its noise estimate (without a schedule: every pass at
@@ -218,7 +224,7 @@ fn blend_jets(
     per: &PerPoint,
     cur: &[[f64; 3]],
     s: &Settings,
-    pos: &mut [[f64; 3]],
+    out: Out,
     stats: &mut TileStats,
 ) {
     let t = Instant::now();
@@ -235,8 +241,9 @@ fn blend_jets(
     for (j, &i) in m.index.iter().enumerate() {
         if i < tile.core {
             stats.core_passes += per.passes[j];
+            out.passes[i] = per.passes[j] as f32;
             let w = per.jets[j].0;
-            pos[i] = match jet[j] {
+            out.pos[i] = match jet[j] {
                 Some(p) => [0, 1, 2].map(|k| (1.0 - w) * cur[j][k] + w * p[k]),
                 None => cur[j],
             };

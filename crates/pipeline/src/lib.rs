@@ -1,6 +1,8 @@
 //! The cleaning pipeline: read → tile → outlier network → decision → denoising passes with inflation → merge, as
 //! worker stages joined by bounded channels. The only crate that spawns long-lived threads.
 //!
+//! - [`clean_points`] runs the same on points in memory (the Python package), returning arrays.
+//! - [`catalogue`] cleans many adjacent files as one cloud, in one process or as planned jobs.
 //! - [`clean_file`] streams a file of any size through the stages in bounded memory and writes every point, in
 //!   input order, with its new position and classification ([`run`] module doc: stages, memory, scratch).
 //! - [`clean_tile`] / [`clean_cloud`] are the per-tile algorithm ([`tile`] module doc: what a result depends on,
@@ -46,11 +48,12 @@ pub use outlier_tests::{
     isolated_points, off_surface_points, SpacingTest, CONTAMINATED_SHARE, ISOLATION_FACTOR, ISOLATION_K,
     ISOLATION_REFERENCE, SPACING_FACTOR, SPACING_K, SURFACE_FACTOR, SURFACE_NEIGHBOURS,
 };
+pub use pointclean_io::memory::MemoryCloud;
 pub use predict::{CENTRE_WEIGHT, COVERAGE};
 pub use reach::Reach;
 pub use run::{
-    clean_file, peak_rss, AirborneMode, AirborneReport, CleanOptions, Event, OutlierCounts, OutlierMode, Report,
-    NOISE_CLASSES, SCORE_ATTRIBUTE,
+    clean_file, clean_points, peak_rss, AirborneMode, AirborneReport, CleanOptions, CleanedPoints, Event,
+    OutlierCounts, OutlierMode, Report, NOISE_CLASSES, SCORE_ATTRIBUTE,
 };
 pub use schedule::{Knot, PassSchedule, SparseJet, JET_NEIGHBOURS, SPARSE_JET};
 pub use settings::{Networks, Settings};

@@ -2,7 +2,7 @@
 //! them back in input order for the writer, holding one block per tile.
 //!
 //! File: blocks of `[u32 records][u32 compressed bytes][zstd(records × (u64 index, f64 x, y, z, f32 score,
-//! u32 flags))]`, little-endian.
+//! u32 flags, f32 passes))]`, little-endian.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
-const RECORD: usize = 40;
+const RECORD: usize = 44;
 
 /// How a results directory's name starts: then the owning process's id, `-` and a random part.
 pub(crate) const RESULTS_PREFIX: &str = "pointclean-results-";
@@ -25,6 +25,7 @@ pub(crate) struct PointResult {
     pub xyz: [f64; 3],
     pub score: f32,
     pub outlier: bool,
+    pub passes: f32,
 }
 
 /// Where the tiles' results wait for the merge.
@@ -69,6 +70,7 @@ impl ResultStore {
                 }
                 raw.extend_from_slice(&r.score.to_le_bytes());
                 raw.extend_from_slice(&(r.outlier as u32).to_le_bytes());
+                raw.extend_from_slice(&r.passes.to_le_bytes());
             }
             let z = zstd::bulk::compress(&raw, 1).map_err(|e| scratch(&path, e))?;
             w.write_all(&(block.len() as u32).to_le_bytes())
@@ -136,6 +138,7 @@ impl Stream {
                 xyz: [f(8), f(16), f(24)],
                 score: f32::from_le_bytes(r[32..36].try_into().expect("4 bytes")),
                 outlier: r[36] & 1 != 0,
+                passes: f32::from_le_bytes(r[40..44].try_into().expect("4 bytes")),
             });
         }
         Ok(!self.block.is_empty())

@@ -97,6 +97,9 @@ pub struct Cleaned {
     pub score: Vec<f32>,
     /// Outlier decision.
     pub outlier: Vec<bool>,
+    /// Denoising passes the point was given (fractional where the schedule says; on an airborne tile 1 where the
+    /// surface fit set its height); 0 where it was not denoised.
+    pub passes: Vec<f32>,
 }
 
 /// Points of one tile: the first `core` are its core; `dist[i]` is point i's distance to the core box (0 inside).
@@ -202,11 +205,16 @@ pub fn clean_tile(
         (score, outlier) = outlier_stage(tile, net, s, m1, cancel, &mut stats)?;
     }
     let mut pos = tile.xyz[..tile.core].to_vec();
+    let mut passes = vec![0.0; tile.core];
     if let (Some(net), true) = (networks.denoise, reach.passes > 0) {
         let members: Vec<usize> = (0..n)
             .filter(|&i| !outlier[i] && tile.dist[i] <= m1 + 1e-9 * s.radius)
             .collect();
-        denoise::denoise(tile, &members, net, s, &reach, &mut pos, cancel, &mut stats)?;
+        let out = denoise::Out {
+            pos: &mut pos,
+            passes: &mut passes,
+        };
+        denoise::denoise(tile, &members, net, s, &reach, out, cancel, &mut stats)?;
     }
     score.truncate(tile.core);
     outlier.truncate(tile.core);
@@ -215,6 +223,7 @@ pub fn clean_tile(
             xyz: pos,
             score,
             outlier,
+            passes,
         },
         stats,
     ))

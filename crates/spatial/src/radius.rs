@@ -15,6 +15,32 @@ pub enum RadiusPolicy {
     Auto,
 }
 
+impl RadiusPolicy {
+    /// `auto`, `5%` (of the bounding-box diagonal) or a positive length; `Err` says what was wrong.
+    pub fn parse(s: &str) -> std::result::Result<RadiusPolicy, String> {
+        let s = s.trim();
+        if s.eq_ignore_ascii_case("auto") {
+            return Ok(RadiusPolicy::Auto);
+        }
+        let (num, rel) = match s.strip_suffix('%') {
+            Some(n) => (n, true),
+            None => (s, false),
+        };
+        let v: f64 = num
+            .trim()
+            .parse()
+            .map_err(|_| format!("{s}: expected auto, N% or a length"))?;
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(format!("{s}: must be positive"));
+        }
+        Ok(if rel {
+            RadiusPolicy::Relative(v / 100.0)
+        } else {
+            RadiusPolicy::Absolute(v)
+        })
+    }
+}
+
 /// The radius a policy settled on, and how.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RadiusChoice {

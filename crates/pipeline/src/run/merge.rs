@@ -5,9 +5,9 @@
 use std::path::Path;
 use std::time::Instant;
 
-use pointclean_io::{edit, Dimension, ScalarType, SourceInfo};
+use pointclean_io::{edit, Dimension, PointChunk, ScalarType, SourceInfo};
 
-use super::scan::{skipped, stream};
+use super::scan::{skipped, stream, InputFile};
 use super::{CleanOptions, Event, OutlierMode, Report, SCORE_ATTRIBUTE};
 use crate::error::{Error, Result};
 use crate::results::Merge;
@@ -51,14 +51,47 @@ impl Target {
     }
 }
 
-/// Writes `output`: `input` read again, each point with its result from `merge` (keyed by the run's index,
-/// `offset` + the index in the file). `results`: how many results the merge holds (every point cleaned); `None`
-/// where the cloud passed through and every point is written as it was read.
+/// The points of a run on a cloud in memory, in input order ([`super::clean_points`]): one entry per input point.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CleanedPoints {
+    /// New coordinates (an outlier keeps its own).
+    pub xyz: Vec<[f64; 3]>,
+    /// Outlier decisions.
+    pub outlier: Vec<bool>,
+    /// Outlier scores (`NaN` where no outlier stage ran; 1 for points passed through as noise already).
+    pub score: Vec<f32>,
+    /// Denoising passes each point was given.
+    pub passes: Vec<f32>,
+    /// Classes (the input's, outliers given the noise class in classify mode); `None` where the input had none
+    /// and the mode does not classify.
+    pub classification: Option<Vec<u8>>,
+}
+
+/// Where the merge writes.
+pub(super) enum Dest<'a> {
+    /// A file (its sink from the target).
+    File(&'a Path),
+    /// Arrays in memory.
+    Memory(&'a mut CleanedPoints),
+}
+
+/// One chunk's results, as the merge decided them.
+struct Decided {
+    xyz: Vec<[f64; 3]>,
+    scores: Vec<f32>,
+    passes: Vec<f32>,
+    keep: Vec<bool>,
+    noise: Vec<usize>,
+    outlier: Vec<bool>,
+}
+
+/// Writes `dest`: `input` read again, each point with its result from `merge` (keyed by the run's index, the
+/// file's offset + the index in the file). `results`: how many results the merge holds (every point cleaned);
+/// `None` where the cloud passed through and every point is written as it was read.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn write(
-    input: &Path,
-    offset: u64,
-    output: &Path,
+    input: &InputFile,
+    dest: Dest,
     options: &CleanOptions,
     target: &Target,
     mut merge: Merge,
@@ -72,69 +105,59 @@ pub(super) fn write(
         total: Some(report.points_in),
     });
     let mode = target.mode;
-    let mut sink = pointclean_io::create(output, &target.info, &options.sink)?;
+    let (mut sink, mut memory) = match dest {
+        Dest::File(output) => (Some(pointclean_io::create(output, &target.info, &options.sink)?), None),
+        Dest::Memory(m) => (None, Some(m)),
+    };
     let (mut read_again, mut consumed, mut kept) = (0u64, 0u64, 0u64);
-    let (mut xyz, mut scores, mut keep, mut noise) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     stream(input, options.chunk_points, &options.cancel, |info, chunk| {
         let n = chunk.len();
         read_again += n as u64;
-        xyz.clear();
-        scores.clear();
-        keep.clear();
-        noise.clear();
-        let skip = skipped(info, chunk, options.skip_classified);
-        for i in 0..n {
-            let index = offset + chunk.index[i];
-            let mut p = chunk.xyz[i];
-            let mut score = if skip[i] { 1.0 } else { 0.0 };
-            let mut out = false;
-            if merge.peek() == Some(index) {
-                let r = merge
-                    .next_result()?
-                    .ok_or_else(|| Error::Internal("a peeked result vanished".into()))?;
-                consumed += 1;
-                out = r.outlier;
-                score = r.score;
-                if !out {
-                    p = r.xyz;
-                }
-            } else if !skip[i] && results.is_some() {
-                return Err(Error::Internal(format!("no result for point {index}")));
-            }
-            xyz.push(p);
-            scores.push(score as f64);
-            keep.push(!(out && mode == Some(OutlierMode::Remove)));
-            if out {
-                report.outliers += 1;
-                if mode == Some(OutlierMode::Classify) {
-                    noise.push(i);
-                }
-            }
+        let d = decide(
+            input.offset,
+            info,
+            chunk,
+            options,
+            mode,
+            results.is_some(),
+            &mut merge,
+            &mut consumed,
+        )?;
+        report.outliers += d.outlier.iter().filter(|&&o| o).count() as u64;
+        if let Some(m) = memory.as_deref_mut() {
+            collect(m, info, chunk, &d, options, mode);
+            kept += n as u64;
+            report.moved += (0..n).filter(|&i| d.xyz[i] != chunk.xyz[i]).count() as u64;
+            progress(Event::Advance(n as u64));
+            return Ok(());
         }
         let before: Vec<[f64; 3]> = chunk.xyz.clone();
-        edit::set_xyz(info, chunk, &xyz)?;
-        report.moved += (0..n).filter(|&i| keep[i] && chunk.xyz[i] != before[i]).count() as u64;
+        edit::set_xyz(info, chunk, &d.xyz)?;
+        report.moved += (0..n).filter(|&i| d.keep[i] && chunk.xyz[i] != before[i]).count() as u64;
         if target.needs_class_dim {
             edit::push_attribute(&target.classify_info, chunk, &vec![0.0; n])?;
         }
-        if !noise.is_empty() {
+        if !d.noise.is_empty() {
             edit::classify(
                 &target.classify_info,
                 chunk,
-                &noise,
+                &d.noise,
                 options.noise_class,
                 options.withheld,
             )?;
         }
         if options.scores {
+            let scores: Vec<f64> = d.scores.iter().map(|&s| s as f64).collect();
             edit::push_attribute(&target.info, chunk, &scores)?;
         }
-        if keep.iter().any(|k| !k) {
-            report.removed += keep.iter().filter(|k| !**k).count() as u64;
-            edit::retain(chunk, &keep)?;
+        if d.keep.iter().any(|k| !k) {
+            report.removed += d.keep.iter().filter(|k| !**k).count() as u64;
+            edit::retain(chunk, &d.keep)?;
         }
         kept += chunk.len() as u64;
-        sink.write_chunk(chunk)?;
+        if let Some(sink) = sink.as_mut() {
+            sink.write_chunk(chunk)?;
+        }
         progress(Event::Advance(n as u64));
         Ok(())
     })?;
@@ -156,7 +179,87 @@ pub(super) fn write(
             report.points_in, report.removed
         )));
     }
-    report.points_out = sink.finish()?;
+    report.points_out = match sink {
+        Some(sink) => sink.finish()?,
+        None => kept,
+    };
     report.seconds.write = t.elapsed().as_secs_f64();
     Ok(())
+}
+
+/// Each point of `chunk` with its result from `merge`: its position, score, passes, whether it is kept and
+/// whether it is classified as noise.
+#[allow(clippy::too_many_arguments)]
+fn decide(
+    offset: u64,
+    info: &SourceInfo,
+    chunk: &PointChunk,
+    options: &CleanOptions,
+    mode: Option<OutlierMode>,
+    every_point: bool,
+    merge: &mut Merge,
+    consumed: &mut u64,
+) -> Result<Decided> {
+    let n = chunk.len();
+    let skip = skipped(info, chunk, options.skip_classified);
+    let mut d = Decided {
+        xyz: Vec::with_capacity(n),
+        scores: Vec::with_capacity(n),
+        passes: Vec::with_capacity(n),
+        keep: Vec::with_capacity(n),
+        noise: Vec::new(),
+        outlier: Vec::with_capacity(n),
+    };
+    for i in 0..n {
+        let index = offset + chunk.index[i];
+        let mut p = chunk.xyz[i];
+        let mut score = if skip[i] { 1.0 } else { 0.0 };
+        let (mut out, mut passes) = (false, 0.0);
+        if merge.peek() == Some(index) {
+            let r = merge
+                .next_result()?
+                .ok_or_else(|| Error::Internal("a peeked result vanished".into()))?;
+            *consumed += 1;
+            out = r.outlier;
+            score = r.score;
+            passes = r.passes;
+            if !out {
+                p = r.xyz;
+            }
+        } else if !skip[i] && every_point {
+            return Err(Error::Internal(format!("no result for point {index}")));
+        }
+        d.xyz.push(p);
+        d.scores.push(score);
+        d.passes.push(passes);
+        d.keep.push(!(out && mode == Some(OutlierMode::Remove)));
+        d.outlier.push(out);
+        if out && mode == Some(OutlierMode::Classify) {
+            d.noise.push(i);
+        }
+    }
+    Ok(d)
+}
+
+/// Appends a chunk's results to the arrays of a run in memory.
+fn collect(
+    m: &mut CleanedPoints,
+    info: &SourceInfo,
+    chunk: &PointChunk,
+    d: &Decided,
+    options: &CleanOptions,
+    mode: Option<OutlierMode>,
+) {
+    m.xyz.extend_from_slice(&d.xyz);
+    m.outlier.extend_from_slice(&d.outlier);
+    m.score.extend_from_slice(&d.scores);
+    m.passes.extend_from_slice(&d.passes);
+    let classes = edit::classification(info, chunk);
+    if classes.is_some() || mode == Some(OutlierMode::Classify) {
+        let mut c = classes.unwrap_or_else(|| vec![0; chunk.len()]);
+        for &i in &d.noise {
+            c[i] = options.noise_class;
+        }
+        m.classification.get_or_insert_with(Vec::new).extend(c);
+    }
 }

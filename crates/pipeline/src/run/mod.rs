@@ -36,6 +36,7 @@ mod scan;
 mod stale;
 mod workers;
 
+pub use merge::CleanedPoints;
 pub use plan::Prepared;
 pub use report::{peak_rss, AirborneReport, Event, OutlierCounts, Report, StageSeconds};
 pub use scan::InputFile;
@@ -174,6 +175,16 @@ pub fn prepare(
     options: &CleanOptions,
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Prepared> {
+    let files = inputs.iter().cloned().map(InputFile::file).collect();
+    prepare_inputs(files, networks, options, progress)
+}
+
+fn prepare_inputs(
+    inputs: Vec<InputFile>,
+    networks: &Networks,
+    options: &CleanOptions,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<Prepared> {
     let mut report = Report {
         iterations: if networks.denoise.is_some() {
             options.settings.iterations
@@ -197,21 +208,70 @@ pub fn clean_input(
     options: &CleanOptions,
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Report> {
+    let mode = outlier_mode(&prepared.files[k].path, output, networks, options)?;
+    let to = merge::Dest::File(output);
+    clean_input_to(prepared, k, neighbours, to, mode, networks, options, progress)
+}
+
+/// Cleans `cloud` (named `name` in messages) in memory: the run [`clean_file`] makes on a file holding the same
+/// points (a LAS file where classes or returns are given), its results as arrays. Outliers are classified by
+/// default; in remove mode they are marked, not dropped (every array has one entry per point).
+pub fn clean_points(
+    name: &str,
+    cloud: std::sync::Arc<pointclean_io::memory::MemoryCloud>,
+    networks: &Networks,
+    options: &CleanOptions,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<(CleanedPoints, Report)> {
+    let start = Instant::now();
+    if networks.outliers.is_none() && networks.denoise.is_none() {
+        return Err(Error::Options(
+            "nothing to do: both the outlier and the denoising stage are off".into(),
+        ));
+    }
+    let mode = networks
+        .outliers
+        .map(|_| options.outliers.unwrap_or(OutlierMode::Classify));
+    let prepared = prepare_inputs(vec![InputFile::memory(name, cloud)], networks, options, progress)?;
+    let mut points = CleanedPoints::default();
+    let to = merge::Dest::Memory(&mut points);
+    let mut report = clean_input_to(&prepared, 0, &[], to, mode, networks, options, progress)?;
+    report.seconds.total = start.elapsed().as_secs_f64();
+    report.points_per_second = report.points_in as f64 / report.seconds.total.max(1e-9);
+    Ok((points, report))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn clean_input_to(
+    prepared: &Prepared,
+    k: usize,
+    neighbours: &[usize],
+    dest: merge::Dest,
+    mode: Option<OutlierMode>,
+    networks: &Networks,
+    options: &CleanOptions,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<Report> {
     let start = Instant::now();
     let file = &prepared.files[k];
-    let mode = outlier_mode(&file.path, output, networks, options)?;
+    let output = match &dest {
+        merge::Dest::File(p) => p.to_path_buf(),
+        merge::Dest::Memory(_) => PathBuf::new(),
+    };
     let mut report = Report {
         input: file.path.clone(),
-        output: output.to_path_buf(),
+        output: output.clone(),
         outlier_mode: mode,
         points_in: file.points,
         skipped_classified: file.points - file.cleaned,
         ..prepared.report.clone()
     };
-    let info = pointclean_io::open(&file.path)?.info().clone();
+    let info = file.open()?.info().clone();
     let target = merge::Target::of(&info, mode, options.scores)?;
-    let scratch = scratch_parent(options, output);
-    report.stale_removed = stale::remove_stale(&scratch, output);
+    let scratch = scratch_parent(options, &output);
+    if !output.as_os_str().is_empty() {
+        report.stale_removed = stale::remove_stale(&scratch, &output);
+    }
     let store = ResultStore::new(&scratch)?;
     let mut tiles = Vec::new();
     if let Some(plan) = plan::Plan::for_file(prepared, k, options, progress)? {
@@ -232,9 +292,8 @@ pub fn clean_input(
     // A cloud that passed through has no results: every point is written as it was read.
     let results = prepared.settings.is_some().then_some(file.cleaned);
     merge::write(
-        &file.path,
-        file.offset,
-        output,
+        file,
+        dest,
         options,
         &target,
         store.merge(&tiles)?,
@@ -296,8 +355,12 @@ fn outlier_mode(
     }))
 }
 
-/// Where the run's scratch goes: `options.scratch`, else beside the output.
+/// Where the run's scratch goes: `options.scratch`, else beside the output (the system's temporary directory for
+/// a run in memory).
 fn scratch_parent(options: &CleanOptions, output: &Path) -> PathBuf {
+    if output.as_os_str().is_empty() {
+        return options.scratch.clone().unwrap_or_else(std::env::temp_dir);
+    }
     options
         .scratch
         .clone()

@@ -3,12 +3,14 @@
 //! catalogue's files are read one after another as one cloud: a point's index is its file's offset plus its index
 //! in the file, so the scan is the one their concatenation would get.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 use crossbeam_channel::bounded;
-use pointclean_io::{edit, PointChunk, SourceInfo};
+use pointclean_io::memory::{MemoryCloud, MemorySource};
+use pointclean_io::{edit, PointChunk, PointSource, SourceInfo};
 use pointclean_spatial::Bounds;
 
 use super::{AirborneMode, CleanOptions, Event, Report, NOISE_CLASSES};
@@ -32,9 +34,40 @@ pub struct InputFile {
     pub cleaned: u64,
     /// XY(Z) bounds of the points cleaned, `[min, max]`; `None` when there are none.
     pub bounds: Option<[[f64; 3]; 2]>,
+    /// The points, where they are in memory (`path` then only names them).
+    #[serde(skip)]
+    pub memory: Option<Arc<MemoryCloud>>,
 }
 
 impl InputFile {
+    /// The file at `path`, not yet scanned.
+    pub fn file(path: PathBuf) -> InputFile {
+        InputFile {
+            path,
+            offset: 0,
+            points: 0,
+            cleaned: 0,
+            bounds: None,
+            memory: None,
+        }
+    }
+
+    /// Points in memory, named `name` in messages, not yet scanned.
+    pub fn memory(name: &str, cloud: Arc<MemoryCloud>) -> InputFile {
+        InputFile {
+            memory: Some(cloud),
+            ..InputFile::file(PathBuf::from(name))
+        }
+    }
+
+    /// A reader over the points.
+    pub fn open(&self) -> Result<Box<dyn PointSource>> {
+        Ok(match &self.memory {
+            Some(cloud) => Box::new(MemorySource::new(cloud.clone(), &self.path.to_string_lossy())?),
+            None => pointclean_io::open(&self.path)?,
+        })
+    }
+
     /// The bounds of the points cleaned.
     pub fn bounds(&self) -> Option<Bounds> {
         self.bounds.map(|[min, max]| Bounds { min, max })
@@ -63,7 +96,7 @@ pub(super) struct Scan {
 
 /// Reads `inputs` once, one after another (see the module doc), counting what it read into `report`.
 pub(super) fn scan(
-    inputs: &[PathBuf],
+    inputs: Vec<InputFile>,
     options: &CleanOptions,
     progress: &(dyn Fn(Event) + Sync),
     report: &mut Report,
@@ -82,20 +115,15 @@ pub(super) fn scan(
     });
     let infos = inputs
         .iter()
-        .map(|p| Ok(pointclean_io::open(p)?.info().clone()))
+        .map(|f| Ok(f.open()?.info().clone()))
         .collect::<Result<Vec<SourceInfo>>>()?;
     let windows = Windows::over(&infos, wanted);
     let mut files = Vec::with_capacity(inputs.len());
-    for path in inputs {
-        let mut file = InputFile {
-            path: path.clone(),
-            offset: report.points_in,
-            points: 0,
-            cleaned: 0,
-            bounds: None,
-        };
+    for mut file in inputs {
+        file.offset = report.points_in;
         let mut file_bounds: Option<Bounds> = None;
-        stream(path, options.chunk_points, &options.cancel, |info, chunk| {
+        let input = file.clone();
+        stream(&input, options.chunk_points, &options.cancel, |info, chunk| {
             let skip = skipped(info, chunk, options.skip_classified);
             let records = facts.read(info, chunk, wanted);
             for (i, p) in chunk.xyz.iter().enumerate() {
@@ -169,9 +197,9 @@ fn halve<T>(v: &mut Vec<T>) {
     });
 }
 
-/// Reads `path` on a reader thread, handing each chunk to `f` on this thread (two chunks in flight at most).
+/// Reads `input` on a reader thread, handing each chunk to `f` on this thread (two chunks in flight at most).
 pub(super) fn stream(
-    path: &Path,
+    input: &InputFile,
     chunk_points: usize,
     cancel: &Cancel,
     mut f: impl FnMut(&SourceInfo, &mut PointChunk) -> Result<()>,
@@ -183,10 +211,10 @@ pub(super) fn stream(
     std::thread::scope(|scope| {
         let stop = &stop;
         scope.spawn(move || {
-            let mut source = match pointclean_io::open(path) {
+            let mut source = match input.open() {
                 Ok(s) => s,
                 Err(e) => {
-                    let _ = info_tx.send(Err(e.into()));
+                    let _ = info_tx.send(Err(e));
                     return;
                 }
             };

@@ -61,7 +61,7 @@ fn bin_file(
     writer: &mut SpillWriter,
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<()> {
-    stream(&file.path, options.chunk_points, &options.cancel, |info, chunk| {
+    stream(file, options.chunk_points, &options.cancel, |info, chunk| {
         let skip = skipped(info, chunk, options.skip_classified);
         let records = rules.and_then(|_| records(info, chunk));
         for i in (0..chunk.len()).filter(|&i| !skip[i]) {
@@ -217,6 +217,7 @@ fn clean_one(
             xyz: cleaned.xyz[i],
             score: cleaned.score[i],
             outlier: cleaned.outlier[i],
+            passes: cleaned.passes[i],
         })
         .collect();
     store.write(t, &mut results)?;

@@ -4,8 +4,9 @@
 //! - [`radius_outliers`]: fewer than `min_neighbours` other points within `radius`.
 //! - [`jet_smooth`]: CGAL's `jet_smooth_point_set`: fit a degree-2 jet (height function in the local PCA frame of
 //!   the k nearest neighbours, origin at the point) by least squares and move the point onto it.
-//! - [`bilateral_smooth`]: Digne & de Franchis 2017, "The Bilateral Filter for Point Clouds" (IPOL): normals by PCA,
-//!   displacement along the normal weighted by a Gaussian in distance and a Gaussian in normal offset, iterated.
+//! - [`edge_aware_bilateral`]: CGAL's `bilateral_smooth_point_set` (Huang et al. 2013): normals by PCA oriented
+//!   along a minimum spanning tree ([`orient_normals`]), each point projected onto its neighbours' tangent planes
+//!   weighted by distance and by normal agreement (the sharpness angle), points and normals updated per pass.
 //!
 //! All run over `threads` scoped threads in contiguous blocks; results do not depend on the thread count.
 
@@ -76,65 +77,150 @@ pub fn jet_smooth(points: &[[f64; 3]], k: usize, threads: usize) -> Vec<[f64; 3]
     })
 }
 
-/// Parameters of [`bilateral_smooth`].
+/// Parameters of [`edge_aware_bilateral`] (CGAL's `bilateral_smooth_point_set` as the paper's comparisons run it).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BilateralOptions {
-    /// Neighbours of the filter (spatial support).
+pub struct EdgeAwareOptions {
+    /// Neighbours of the projection.
     pub k: usize,
-    /// Neighbours of the PCA normal estimate.
+    /// Neighbours of the PCA normals and of their orientation graph.
     pub k_normals: usize,
-    /// σ of the normal-offset Gaussian, as a fraction of the neighbourhood radius (the paper's σ_n; small keeps
-    /// sharp features).
-    pub sigma_normal: f64,
-    /// Passes.
-    pub iterations: usize,
+    /// Sharpness angle, degrees: neighbours whose normals differ by more weigh little (smaller keeps sharper
+    /// edges).
+    pub sharpness_angle: f64,
+    /// Passes (each moves points and normals; the next reads both).
+    pub passes: usize,
 }
 
-impl Default for BilateralOptions {
+impl Default for EdgeAwareOptions {
     fn default() -> Self {
-        BilateralOptions {
+        EdgeAwareOptions {
             k: 120,
             k_normals: 60,
-            sigma_normal: 0.25,
-            iterations: 2,
+            sharpness_angle: 25.0,
+            passes: 1,
         }
     }
 }
 
-/// Digne & de Franchis' bilateral filter: each pass estimates normals by PCA, then moves every point along its normal
-/// by the weighted mean normal offset of its neighbours, weights exp(−d²/2σ_d²)·exp(−⟨n, q−p⟩²/2σ_n²), with σ_d the
-/// neighbourhood radius (distance of the k-th neighbour) and σ_n = `sigma_normal`·σ_d.
-pub fn bilateral_smooth(points: &[[f64; 3]], options: &BilateralOptions, threads: usize) -> Vec<[f64; 3]> {
+/// Huang et al. 2013 ("Edge-aware point set resampling"), §4, the bilateral projection of CGAL's
+/// `bilateral_smooth_point_set`: normals by PCA over `k_normals` neighbours, oriented along a minimum spanning
+/// tree ([`orient_normals`]); then per pass every point moves along its new normal (the weighted mean of its
+/// neighbours' normals) by the weighted mean offset of the neighbours' tangent planes, the weights
+/// `exp(−4d²/r²)·exp(−(1 − n·nᵢ)²/(1 − cos θ)²)` over its `k` nearest others within `r`, where `r` is 0.95 of the
+/// largest distance any point has to its `k`-th neighbour and θ the sharpness angle. Positions and normals are
+/// updated together from the previous pass.
+pub fn edge_aware_bilateral(points: &[[f64; 3]], options: &EdgeAwareOptions, threads: usize) -> Vec<[f64; 3]> {
+    let index = PointIndex::new(points);
+    let normals = par_map(points.len(), threads, |i| {
+        let mut near = Vec::new();
+        index.knn(&points[i], options.k_normals, None, &mut near);
+        pca_frame(near.iter().map(|n| &points[n.index as usize])).2
+    });
+    let mut normals = orient_normals(points, &index, normals, options.k_normals, threads);
     let mut cur = points.to_vec();
-    for _ in 0..options.iterations {
+    let cos = (options.sharpness_angle.to_radians()).cos();
+    let band = (1.0 - cos).max(1e-8).powi(2);
+    for _ in 0..options.passes {
         let index = PointIndex::new(&cur);
-        let normals = par_map(cur.len(), threads, |i| {
+        let lists = par_map(cur.len(), threads, |i| {
             let mut near = Vec::new();
-            index.knn(&cur[i], options.k_normals, None, &mut near);
-            pca_frame(near.iter().map(|n| &cur[n.index as usize])).2
+            index.knn(&cur[i], options.k + 1, None, &mut near);
+            near.retain(|n| n.index as usize != i);
+            near.truncate(options.k);
+            near
         });
-        cur = par_map(cur.len(), threads, |i| {
-            let mut near = Vec::new();
-            let p = cur[i];
-            index.knn(&p, options.k, None, &mut near);
-            let sd = near.last().map_or(0.0, |n| n.dist2.sqrt()).max(f64::MIN_POSITIVE);
-            let sn = options.sigma_normal * sd;
-            let n = normals[i];
-            let (mut num, mut den) = (0.0, 0.0);
-            for m in &near {
-                let d = sub(&cur[m.index as usize], &p);
-                let h = dot(&d, &n);
-                let w = (-m.dist2 / (2.0 * sd * sd)).exp() * (-(h * h) / (2.0 * sn * sn)).exp();
-                num += w * h;
-                den += w;
+        let r2 = lists
+            .iter()
+            .filter_map(|l| l.last().map(|n| n.dist2))
+            .fold(0.0f64, f64::max)
+            * 0.95
+            * 0.95;
+        let moved = par_map(cur.len(), threads, |i| {
+            let (p, n) = (cur[i], normals[i]);
+            let (mut offset, mut weight, mut normal) = (0.0, 0.0, [0.0; 3]);
+            for m in lists[i].iter().filter(|m| m.dist2 < r2) {
+                let (q, nq) = (cur[m.index as usize], normals[m.index as usize]);
+                let w = (-4.0 * m.dist2 / r2).exp() * (-(1.0 - dot(&n, &nq)).powi(2) / band).exp();
+                offset += dot(&sub(&p, &q), &nq) * w;
+                weight += w;
+                for k in 0..3 {
+                    normal[k] += nq[k] * w;
+                }
             }
-            if den > 0.0 {
-                let t = num / den;
-                [p[0] + t * n[0], p[1] + t * n[1], p[2] + t * n[2]]
-            } else {
-                p
+            let len = dot(&normal, &normal).sqrt();
+            if !(weight > 0.0 && len > 0.0) {
+                return (p, n);
             }
+            let nn = normal.map(|v| v / len);
+            let t = offset / weight;
+            ([p[0] - nn[0] * t, p[1] - nn[1] * t, p[2] - nn[2] * t], nn)
         });
+        for (i, (p, n)) in moved.into_iter().enumerate() {
+            cur[i] = p;
+            normals[i] = n;
+        }
     }
     cur
+}
+
+/// Orients `normals` consistently (Hoppe et al. 1992, as CGAL's `mst_orient_normals`): along a minimum spanning
+/// tree of the `k`-nearest-neighbour graph weighted by `1 − |nᵢ·nⱼ|`, grown from the highest point (its normal
+/// pointing up), each normal flipped to agree with its parent's; every other component from its own highest point.
+pub fn orient_normals(
+    points: &[[f64; 3]],
+    index: &PointIndex<f64>,
+    mut normals: Vec<[f64; 3]>,
+    k: usize,
+    threads: usize,
+) -> Vec<[f64; 3]> {
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+    let n = points.len();
+    let knn: Vec<Vec<u32>> = par_map(n, threads, |i| {
+        let mut near = Vec::new();
+        index.knn(&points[i], k + 1, None, &mut near);
+        near.iter()
+            .map(|m| m.index)
+            .filter(|&j| j as usize != i)
+            .take(k)
+            .collect()
+    });
+    let mut adjacent: Vec<Vec<u32>> = knn.clone();
+    for (i, list) in knn.iter().enumerate() {
+        for &j in list {
+            adjacent[j as usize].push(i as u32);
+        }
+    }
+    // Highest first: each unvisited point in that order roots its component.
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    order.sort_by(|&a, &b| points[b as usize][2].total_cmp(&points[a as usize][2]).then(a.cmp(&b)));
+    let mut visited = vec![false; n];
+    // (weight bits, node, parent): weights are non-negative, so their bits order as the values do.
+    let mut heap: BinaryHeap<Reverse<(u64, u32, u32)>> = BinaryHeap::new();
+    for &root in &order {
+        if visited[root as usize] {
+            continue;
+        }
+        if normals[root as usize][2] < 0.0 {
+            normals[root as usize] = normals[root as usize].map(|v| -v);
+        }
+        heap.push(Reverse((0, root, root)));
+        while let Some(Reverse((_, v, parent))) = heap.pop() {
+            let v = v as usize;
+            if visited[v] {
+                continue;
+            }
+            visited[v] = true;
+            if dot(&normals[v], &normals[parent as usize]) < 0.0 {
+                normals[v] = normals[v].map(|x| -x);
+            }
+            for &j in &adjacent[v] {
+                if !visited[j as usize] {
+                    let w = (1.0 - dot(&normals[v], &normals[j as usize]).abs()).max(0.0);
+                    heap.push(Reverse((w.to_bits(), j, v as u32)));
+                }
+            }
+        }
+    }
+    normals
 }

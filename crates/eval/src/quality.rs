@@ -7,7 +7,7 @@ use std::time::Instant;
 use pointclean_spatial::SplitMix64;
 use serde::Serialize;
 
-use crate::baselines::{bilateral_smooth, jet_smooth, radius_outliers, statistical_outliers, BilateralOptions};
+use crate::baselines::{edge_aware_bilateral, jet_smooth, radius_outliers, statistical_outliers, EdgeAwareOptions};
 use crate::corrupt::{
     add_gaussian_noise, noise_sigma, replace_with_outliers, shuffled_prefix, Normalisation, OutlierKind,
 };
@@ -214,11 +214,13 @@ fn seed_for(seed: u64, shape: usize, level: f64, salt: u64) -> u64 {
     seed ^ (shape as u64).wrapping_mul(0x9E37_79B9) ^ (level * 1e6) as u64 ^ salt.rotate_left(32)
 }
 
-/// The classic denoisers and their settings (CGAL's small / medium / large jets, bilateral 1 and 2 passes).
+/// The classic denoisers and their settings: CGAL's small / medium / large jets, and its edge-aware bilateral
+/// projection (120 neighbours, normals over 60, sharpness 25°) in one, two and three passes.
 pub fn denoise_settings() -> Vec<(&'static str, String)> {
     let mut v: Vec<(&'static str, String)> = [24, 64, 128].iter().map(|k| ("jet", format!("k{k}"))).collect();
-    v.push(("bilateral", "k120-n60-it1".into()));
-    v.push(("bilateral", "k120-n60-it2".into()));
+    for passes in 1..=3 {
+        v.push(("bilateral", format!("k120-n60-a25-p{passes}")));
+    }
     v
 }
 
@@ -226,11 +228,15 @@ fn run_denoiser(method: &str, setting: &str, points: &[[f64; 3]], threads: usize
     match method {
         "jet" => jet_smooth(points, setting[1..].parse().expect("jet setting kN"), threads),
         "bilateral" => {
-            let iterations = if setting.ends_with("it1") { 1 } else { 2 };
-            bilateral_smooth(
+            let passes = setting
+                .rsplit('p')
+                .next()
+                .and_then(|p| p.parse().ok())
+                .expect("bilateral setting …-pN");
+            edge_aware_bilateral(
                 points,
-                &BilateralOptions {
-                    iterations,
+                &EdgeAwareOptions {
+                    passes,
                     ..Default::default()
                 },
                 threads,

@@ -1,7 +1,7 @@
 //! Metrics against brute force and hand examples, corruption statistics, baselines on a noisy sphere.
 
 use pointclean_eval::baselines::{
-    bilateral_smooth, jet_smooth, radius_outliers, statistical_outliers, BilateralOptions,
+    edge_aware_bilateral, jet_smooth, orient_normals, radius_outliers, statistical_outliers, EdgeAwareOptions,
 };
 use pointclean_eval::corrupt::{
     add_directional_noise, add_gaussian_noise, noise_sigma, replace_with_outliers, ripple, sample_mesh, Normalisation,
@@ -256,16 +256,15 @@ fn baselines_improve_a_noisy_sphere() {
         let after = cloud_distances(&jet_smooth(&noisy, k, 2), &clean, None, 2).chamfer;
         assert!(after < 0.6 * before, "jet k{k}: {after:e} vs {before:e}");
     }
-    let after = cloud_distances(
-        &bilateral_smooth(&noisy, &BilateralOptions::default(), 2),
-        &clean,
-        None,
-        2,
-    )
-    .chamfer;
-    assert!(after < 0.8 * before, "bilateral: {after:e} vs {before:e}");
+    let two = EdgeAwareOptions {
+        passes: 2,
+        ..Default::default()
+    };
+    let after = cloud_distances(&edge_aware_bilateral(&noisy, &two, 2), &clean, None, 2).chamfer;
+    assert!(after < 0.6 * before, "bilateral: {after:e} vs {before:e}");
     // Thread count does not change results.
     assert!(jet_smooth(&noisy, 24, 1) == jet_smooth(&noisy, 24, 3));
+    assert!(edge_aware_bilateral(&noisy, &two, 1) == edge_aware_bilateral(&noisy, &two, 3));
     // Outliers: uniform in the box, 10%.
     let mut pts = noisy.clone();
     let labels = replace_with_outliers(&mut pts, &clean, 0.1, OutlierKind::Uniform, 0.0, 8);
@@ -483,4 +482,65 @@ fn each_shapes_ratio_to_its_best_classic_setting_and_the_worst_shape() {
         (worst[0].0, worst[0].1.shape.as_str(), worst[0].1.ratio),
         (0.01, "b", 2.5)
     );
+}
+
+/// The edge-aware bilateral keeps a sharp edge: near a right-angled crease, a small sharpness angle leaves the
+/// points closer to the two faces than a wide one (which rounds the crease off); and the spanning tree orients a
+/// sphere's normals all outwards.
+#[test]
+fn the_edge_aware_bilateral_keeps_a_crease_and_orients_normals_outwards() {
+    let mut rng = SplitMix64::new(5);
+    let crease: Vec<[f64; 3]> = (0..20_000)
+        .map(|i| {
+            let (u, y) = (rng.uniform() * 0.5, rng.uniform());
+            if i % 2 == 0 {
+                [-u, y, 0.0]
+            } else {
+                [0.0, y, u]
+            }
+        })
+        .collect();
+    let mut noisy = crease.clone();
+    add_gaussian_noise(&mut noisy, 0.003, 3);
+    let error_near_edge = |pts: &[[f64; 3]]| {
+        let near: Vec<f64> = pts
+            .iter()
+            .zip(&crease)
+            .filter(|(_, c)| c[0].abs().max(c[2].abs()) < 0.05 && c[1] > 0.1 && c[1] < 0.9)
+            .map(|(p, _)| {
+                let to_floor = (p[2].powi(2) + p[0].max(0.0).powi(2)).sqrt();
+                let to_wall = (p[0].powi(2) + (-p[2]).max(0.0).powi(2)).sqrt();
+                to_floor.min(to_wall)
+            })
+            .collect();
+        near.iter().sum::<f64>() / near.len() as f64
+    };
+    let with = |angle: f64| {
+        let o = EdgeAwareOptions {
+            sharpness_angle: angle,
+            ..Default::default()
+        };
+        error_near_edge(&edge_aware_bilateral(&noisy, &o, 2))
+    };
+    let (sharp, wide, before) = (with(25.0), with(80.0), error_near_edge(&noisy));
+    assert!(
+        sharp < 0.8 * wide && sharp < before,
+        "25°: {sharp:e}, 80°: {wide:e}, noisy: {before:e}"
+    );
+    let ball = sphere(5_000, 4);
+    let index = pointclean_spatial::PointIndex::new(&ball);
+    let unoriented: Vec<[f64; 3]> = ball
+        .iter()
+        .enumerate()
+        .map(|(i, p)| if i % 2 == 0 { *p } else { p.map(|v| -v) })
+        .collect();
+    let centre = ball
+        .iter()
+        .fold([0.0; 3], |c, p| [c[0] + p[0], c[1] + p[1], c[2] + p[2]])
+        .map(|v| v / 5000.0);
+    let oriented = orient_normals(&ball, &index, unoriented, 12, 2);
+    assert!(ball
+        .iter()
+        .zip(&oriented)
+        .all(|(p, n)| (0..3).map(|k| (p[k] - centre[k]) * n[k]).sum::<f64>() > 0.0));
 }

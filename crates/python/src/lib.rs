@@ -17,6 +17,11 @@ use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+// The binary's allocator: the pipeline's neighbour lists allocate per query, and the system allocator costs the
+// in-process runs about a tenth more time than the binary on the object path (`docs/PYTHON.md`).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// The options both entry points take (the Python wrapper documents them).
 #[derive(FromPyObject)]
 #[pyo3(from_item_all)]

@@ -294,15 +294,7 @@ fn finish(result: anyhow::Result<()>) -> ExitCode {
         }
         Err(e) => {
             // One line: the library errors already name the file and the place; add causes not yet said.
-            let mut msg = e.to_string();
-            for cause in e.chain().skip(1) {
-                let s = cause.to_string();
-                if !msg.contains(&s) {
-                    msg.push_str(": ");
-                    msg.push_str(&s);
-                }
-            }
-            eprintln!("pointclean: {}", msg.replace('\n', " "));
+            eprintln!("pointclean: {}", pointclean_pipeline::one_line(e.as_ref()));
             ExitCode::FAILURE
         }
     }

@@ -54,6 +54,15 @@ impl Output {
     }
 }
 
+/// Writes `bytes` to `target` through an [`Output`]: the file appears complete or not at all (a manifest, a
+/// record of a finished job).
+pub fn write_atomically(target: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let out = Output::create(target)?;
+    out.file()?.write_all(bytes).map_err(|e| Error::io(target, e))?;
+    out.commit()
+}
+
 /// What every temporary output's name holds after the target's: `.{name}.pointclean-{pid}-{random}.partial`.
 const PARTIAL_TAG: &str = "pointclean-";
 

@@ -49,5 +49,21 @@ pub enum Error {
     Internal(String),
 }
 
+/// An error as one line, as the CLI prints it after `pointclean: ` (and the Python package raises it): its message
+/// and each cause it does not already say.
+pub fn one_line(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut msg = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let s = c.to_string();
+        if !msg.contains(&s) {
+            msg.push_str(": ");
+            msg.push_str(&s);
+        }
+        cause = c.source();
+    }
+    msg.replace('\n', " ")
+}
+
 /// Results of this crate.
 pub type Result<T> = std::result::Result<T, Error>;

@@ -61,26 +61,11 @@ fn value_error(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
-/// The CLI's one line (without its `pointclean: ` prefix): the error and the causes it does not already say.
-fn message(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut msg = e.to_string();
-    let mut cause = e.source();
-    while let Some(c) = cause {
-        let s = c.to_string();
-        if !msg.contains(&s) {
-            msg.push_str(": ");
-            msg.push_str(&s);
-        }
-        cause = c.source();
-    }
-    msg.replace('\n', " ")
-}
-
 /// `OSError` where the operating system refused a file, `KeyboardInterrupt` for a cancelled run, else
 /// `ValueError`; the message is the CLI's.
 fn to_py(e: pointclean_pipeline::Error) -> PyErr {
     use pointclean_pipeline::Error as E;
-    let text = message(&e);
+    let text = pointclean_pipeline::one_line(&e);
     match e {
         E::Cancelled => PyKeyboardInterrupt::new_err(text),
         E::Io(pointclean_io::Error::Io { .. }) | E::File { .. } | E::Scratch { .. } => PyOSError::new_err(text),

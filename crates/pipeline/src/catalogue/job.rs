@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::manifest::{write_atomically, Manifest};
+use super::manifest::Manifest;
 use crate::digest::{file_digest, sha256_hex};
 use crate::error::{Error, Result};
 use crate::run::{self, CleanOptions, Event, Report};
@@ -180,7 +180,7 @@ pub fn run_job(
         report,
     };
     let text = serde_json::to_vec_pretty(&record).map_err(|e| Error::Internal(e.to_string()))?;
-    write_atomically(&record_path(&job.output), &text)?;
+    pointclean_io::write_atomically(&record_path(&job.output), &text)?;
     Ok(JobOutcome::Ran(Box::new(record)))
 }
 

@@ -6,10 +6,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::index;
 use crate::digest::file_digest;
 use crate::error::{Error, Result};
-use crate::run::{self, CleanOptions, Event, OutlierMode, Prepared};
+use crate::run::{CleanOptions, Event, OutlierMode, Prepared};
 use crate::settings::Networks;
 
 /// The manifest's format; a manifest of another is refused.
@@ -140,16 +139,16 @@ pub fn plan(
     model_source: serde_json::Value,
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Manifest> {
-    let (inputs, outputs) = super::ordered(inputs, outputs)?;
-    for (i, o) in inputs.iter().zip(&outputs) {
-        run::check_request(i, o, networks, options)?;
-    }
-    let prepared = run::prepare(&inputs, networks, options, progress)?;
+    let super::Ready {
+        inputs,
+        outputs,
+        prepared,
+        neighbours,
+    } = super::ready(inputs, outputs, networks, options, progress)?;
     let digests = inputs
         .iter()
         .map(|p| file_digest(p).map(|(bytes, sha256)| InputDigest { bytes, sha256 }))
         .collect::<Result<Vec<_>>>()?;
-    let neighbours = index::neighbours(&prepared.files, prepared.halo);
     let jobs = outputs
         .into_iter()
         .zip(neighbours)
@@ -175,7 +174,7 @@ impl Manifest {
     /// Writes the manifest to `path` (complete or not at all).
     pub fn write(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(self).map_err(|e| Error::Internal(e.to_string()))? + "\n";
-        write_atomically(path, text.as_bytes())
+        Ok(pointclean_io::write_atomically(path, text.as_bytes())?)
     }
 
     /// Reads a manifest.
@@ -212,33 +211,4 @@ impl Manifest {
             ))
         })
     }
-}
-
-/// Writes `bytes` to `path` through a temporary file beside it, renamed into place.
-pub(super) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let io = |e: std::io::Error| Error::File {
-        path: path.to_path_buf(),
-        source: e,
-    };
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".pointclean-")
-        .suffix(".partial")
-        .tempfile_in(dir)
-        .map_err(io)?;
-    std::io::Write::write_all(&mut tmp, bytes).map_err(io)?;
-    // Readable by the others a shared file system serves (a temporary file is private).
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        tmp.as_file()
-            .set_permissions(std::fs::Permissions::from_mode(0o644))
-            .map_err(io)?;
-    }
-    tmp.as_file().sync_all().map_err(io)?;
-    tmp.persist(path).map_err(|e| io(e.error))?;
-    Ok(())
 }

@@ -96,6 +96,38 @@ pub fn ordered(inputs: &[PathBuf], outputs: &[PathBuf]) -> Result<(Vec<PathBuf>,
     Ok(pairs.into_iter().unzip())
 }
 
+/// A catalogue ready to clean: the inputs in path order with their outputs, each request checked, the run's
+/// decisions, and each file's neighbours.
+pub(crate) struct Ready {
+    pub inputs: Vec<PathBuf>,
+    pub outputs: Vec<PathBuf>,
+    pub prepared: run::Prepared,
+    pub neighbours: Vec<Vec<usize>>,
+}
+
+/// Orders and checks `inputs` / `outputs`, scans them as one cloud and finds each file's neighbours: what a
+/// catalogue run and a plan share.
+pub(crate) fn ready(
+    inputs: &[PathBuf],
+    outputs: &[PathBuf],
+    networks: &Networks,
+    options: &CleanOptions,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<Ready> {
+    let (inputs, outputs) = ordered(inputs, outputs)?;
+    for (i, o) in inputs.iter().zip(&outputs) {
+        run::check_request(i, o, networks, options)?;
+    }
+    let prepared = run::prepare(&inputs, networks, options, progress)?;
+    let neighbours = index::neighbours(&prepared.files, prepared.halo);
+    Ok(Ready {
+        inputs,
+        outputs,
+        prepared,
+        neighbours,
+    })
+}
+
 /// Cleans `inputs` as one cloud into `outputs` (one per input; see the module doc). Each output appears only
 /// when it is complete; on an error the files finished before it stay, whole.
 pub fn clean_catalogue(
@@ -106,12 +138,12 @@ pub fn clean_catalogue(
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<CatalogueReport> {
     let start = Instant::now();
-    let (inputs, outputs) = ordered(inputs, outputs)?;
-    for (i, o) in inputs.iter().zip(&outputs) {
-        run::check_request(i, o, networks, options)?;
-    }
-    let prepared = run::prepare(&inputs, networks, options, progress)?;
-    let neighbours = index::neighbours(&prepared.files, prepared.halo);
+    let Ready {
+        inputs,
+        outputs,
+        prepared,
+        neighbours,
+    } = ready(inputs, outputs, networks, options, progress)?;
     let mut total = CatalogueReport {
         scan_seconds: prepared.report.seconds.scan,
         ..CatalogueReport::default()

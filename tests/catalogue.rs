@@ -272,6 +272,78 @@ fn planned_jobs_run_in_parallel_from_the_environment_once_and_match_the_catalogu
     );
 }
 
+fn plan_parts(inputs: &[PathBuf], plan: &Path, outputs: &Path, job_points: usize, flags: &[&str]) -> String {
+    let mut cmd = bin();
+    cmd.arg("plan").args(inputs).args([
+        "-o",
+        s(plan),
+        "--outputs",
+        s(outputs),
+        "--job-points",
+        &job_points.to_string(),
+    ]);
+    ok(cmd.args(flags).output().unwrap())
+}
+
+/// Jobs for parts of files: each file split into cells of about 1,000 points, the jobs run two at a time in
+/// reverse order; the last part of each file writes it, and the outputs are the catalogue's, byte for byte, on
+/// both paths.
+#[test]
+fn files_split_into_part_jobs_are_written_as_the_catalogue_writes_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (pts, mid) = scan_with_edges(10_000);
+    let (_, tiles) = write_tiles(tmp.path(), &pts, mid);
+    for (name, flags) in [("airborne", vec![]), ("object", vec!["--airborne", "off"])] {
+        let whole = tmp.path().join(format!("whole-{name}"));
+        let mut with_threads = flags.clone();
+        with_threads.extend(["--threads", "2"]);
+        clean_catalogue(&tiles, &whole, &with_threads);
+        let p = tmp.path().join(format!("plan-{name}.json"));
+        let out = tmp.path().join(format!("jobs-{name}"));
+        let said = plan_parts(&tiles, &p, &out, 1000, &flags);
+        let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        let jobs = manifest["jobs"].as_array().unwrap().len();
+        assert!(jobs >= 8, "{name}: {jobs} jobs: {said}");
+        let o = Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "seq {} -1 0 | xargs -P 2 -I{{}} '{}' clean --plan '{}' --job {{}} --threads 1",
+                jobs - 1,
+                env!("CARGO_BIN_EXE_pointclean"),
+                s(&p)
+            ))
+            .output()
+            .unwrap();
+        let said = ok(o);
+        assert!(said.contains("part(s) of it to go"), "{said}");
+        let (done, text) = status(&p);
+        assert!(
+            done && text.contains(&format!("{jobs} done, 0 missing, 0 stale"))
+                && text.contains("4 of 4 output(s) written")
+                && text.contains("10000 of 10000"),
+            "{name}: {text}"
+        );
+        for t in &tiles {
+            let n = t.file_name().unwrap();
+            assert_eq!(
+                std::fs::read(whole.join(n)).unwrap(),
+                std::fs::read(out.join(n)).unwrap(),
+                "{name}: {}",
+                n.to_string_lossy()
+            );
+        }
+        // The parts' results are gone; a part's job run again is a no-op.
+        let left: Vec<_> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains(".part-"))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
+        let e = ok(bin().args(["clean", "--plan", s(&p), "--job", "1"]).output().unwrap());
+        assert!(e.contains("done already"), "{e}");
+    }
+}
+
 /// The four adjacent bcts tiles (a real catalogue): the catalogue's outputs are the merged tiles' output split.
 #[test]
 #[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]

@@ -29,9 +29,13 @@ pub struct PlanArgs {
     /// the counts against the inputs); exit status 1 unless every job is done.
     #[arg(long, conflicts_with_all = ["inputs", "output", "outputs"])]
     pub status: Option<PathBuf>,
-    /// With --status: print the jobs as JSON.
+    /// With --status: print the jobs and outputs as JSON.
     #[arg(long, requires = "status")]
     pub json: bool,
+    /// Split the files holding more points than this into parts of about this many, one job each (cells of an
+    /// XY grid over the file; the last part done writes the file). Default: one job per file.
+    #[arg(long, value_name = "POINTS", conflicts_with = "status", value_parser = clap::value_parser!(u64).range(1..))]
+    pub job_points: Option<u64>,
     #[command(flatten)]
     pub flags: CleanFlags,
     /// Directory for scratch files.
@@ -162,20 +166,30 @@ pub fn run_job(args: &CleanArgs) -> Result<()> {
     let bars = Bars::new();
     let result = catalogue::run_job(&manifest, n, &networks, &options, &|e| bars.event(e));
     bars.finish();
-    let (record, ran) = match result? {
-        JobOutcome::Ran(r) => (r, true),
-        JobOutcome::AlreadyDone(r) => (r, false),
-    };
+    let outcome = result?;
+    let (JobOutcome::Ran(record) | JobOutcome::PartDone(record, _) | JobOutcome::AlreadyDone(record)) = &outcome;
     if let Some(p) = &args.report {
         clean::write_json(p, &record.report)?;
     }
-    if ran {
-        clean::summary(&record.report, manifest.output.noise_class);
-    } else {
-        eprintln!(
+    match outcome {
+        JobOutcome::Ran(r) => clean::summary(&r.report, manifest.output.noise_class),
+        JobOutcome::PartDone(r, waiting) => {
+            let r = &r.report;
+            eprintln!(
+                "pointclean: clean: job {n}: {} points of {} cleaned in {:.1} s ({:.0} points/s; halo {:.3} points \
+                 loaded per point cleaned); {waiting} part(s) of it to go, the last one writes {}",
+                r.points_in,
+                r.input.display(),
+                r.seconds.total,
+                r.points_per_second,
+                r.halo_overhead,
+                manifest.job(n)?.output.display()
+            );
+        }
+        JobOutcome::AlreadyDone(r) => eprintln!(
             "pointclean: clean: job {n} is done already ({} matches its record); nothing to do",
-            record.report.output.display()
-        );
+            r.report.output.display()
+        ),
     }
     Ok(())
 }
@@ -193,17 +207,24 @@ pub fn plan(args: &PlanArgs) -> Result<()> {
     let built = clean::build(&args.flags, args.scratch.clone(), clean::cancel_on_signal())?;
     let source = clean::model_source(&args.flags, &built);
     let bars = Bars::new();
-    let result = catalogue::plan(&inputs, &outs, &built.networks(), &built.options, source, &|e| {
-        bars.event(e)
-    });
+    let result = catalogue::plan(
+        &inputs,
+        &outs,
+        &built.networks(),
+        &built.options,
+        args.job_points,
+        source,
+        &|e| bars.event(e),
+    );
     bars.finish();
     let manifest = result?;
     manifest.write(out)?;
     let points: u64 = manifest.prepared.files.iter().map(|f| f.points).sum();
     let reads: usize = manifest.jobs.iter().map(|j| j.neighbours.len()).sum();
+    let parts = manifest.jobs.iter().filter(|j| j.part.is_some()).count();
     eprintln!(
-        "pointclean: plan: {} job(s) over {} points written to {} (radius {:.6}, halo {:.6}; {} neighbour \
-         read(s)); run `pointclean clean --plan {} --job N` for N in 0..{}",
+        "pointclean: plan: {} job(s) ({parts} of them parts of files) over {} points written to {} (radius \
+         {:.6}, halo {:.6}; {} neighbour read(s)); run `pointclean clean --plan {} --job N` for N in 0..{}",
         manifest.jobs.len(),
         points,
         out.display(),
@@ -216,33 +237,54 @@ pub fn plan(args: &PlanArgs) -> Result<()> {
     Ok(())
 }
 
-/// `pointclean plan --status`.
+fn state_text(state: &JobState) -> String {
+    match state {
+        JobState::Done => "done".to_string(),
+        JobState::Missing => "missing".to_string(),
+        JobState::Stale(why) => format!("stale ({why})"),
+    }
+}
+
+/// `pointclean plan --status`: every job, then every output of a split file; exit status 1 unless every job is
+/// done and every output written.
 fn status(path: &Path, json: bool) -> Result<()> {
     let manifest = Manifest::read(path)?;
-    let jobs = catalogue::status(&manifest)?;
+    let status = catalogue::status(&manifest)?;
+    let (jobs, outputs) = (&status.jobs, &status.outputs);
     if json {
-        println!("{}", serde_json::to_string_pretty(&jobs)?);
+        println!("{}", serde_json::to_string_pretty(&status)?);
     } else {
-        for j in &jobs {
-            let state = match &j.state {
-                JobState::Done => "done".to_string(),
-                JobState::Missing => "missing".to_string(),
-                JobState::Stale(why) => format!("stale ({why})"),
+        for j in jobs {
+            let part = j.part.map_or(String::new(), |[c, n]| format!(" (part {c} of {n})"));
+            println!("{:>5}  {:<8} {}{part}", j.job, state_text(&j.state), j.output.display());
+        }
+        let split = |o: &&catalogue::OutputStatus| jobs.iter().any(|j| j.part.is_some() && j.output == o.output);
+        for o in outputs.iter().filter(split) {
+            let all = jobs
+                .iter()
+                .filter(|j| j.output == o.output)
+                .all(|j| j.state == JobState::Done);
+            let note = if o.state != JobState::Done && all {
+                ": every part is done; run one of its jobs again to write it"
+            } else {
+                ""
             };
-            println!("{:>5}  {:<8} {}", j.job, state, j.output.display());
+            println!("output {:<8} {}{note}", state_text(&o.state), o.output.display());
         }
     }
     let done = jobs.iter().filter(|j| j.state == JobState::Done).count();
     let stale = jobs.iter().filter(|j| matches!(j.state, JobState::Stale(_))).count();
+    let written = outputs.iter().filter(|o| o.state == JobState::Done).count();
     let planned: u64 = manifest.prepared.files.iter().map(|f| f.points).sum();
-    let accounted: u64 = jobs.iter().filter_map(|j| j.counts).map(|c| c[1] + c[2]).sum();
+    let accounted: u64 = outputs.iter().filter_map(|o| o.counts).map(|c| c[1] + c[2]).sum();
     eprintln!(
-        "pointclean: plan: {done} done, {} missing, {stale} stale of {} job(s); {accounted} of {planned} points \
-         written or removed",
+        "pointclean: plan: {done} done, {} missing, {stale} stale of {} job(s); {written} of {} output(s) \
+         written; {accounted} of {planned} points written or removed",
         jobs.len() - done - stale,
-        jobs.len()
+        jobs.len(),
+        outputs.len()
     );
-    if done != jobs.len() {
+    if done != jobs.len() || written != outputs.len() {
         std::process::exit(1);
     }
     Ok(())

@@ -61,7 +61,7 @@ pub use error::{Error, Location, Result};
 pub use format::Format;
 pub use las::columns;
 pub use mesh::{Mesh, MeshFormat};
-pub use output::{owner_pid, process_alive, same_file, stale_partials, write_atomically};
+pub use output::{owner_pid, process_alive, same_file, stale_partials, write_atomically, Output};
 pub use schema::{Dimension, ScalarType, Schema};
 pub use sink::PointSink;
 pub use source::{PointSource, SourceInfo, DEFAULT_CHUNK_POINTS};

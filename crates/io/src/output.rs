@@ -6,13 +6,14 @@ use std::path::{Path, PathBuf};
 use crate::error::{Error, Result};
 
 /// A file being written: a temporary beside `target`, removed if dropped before [`commit`](Output::commit).
-pub(crate) struct Output {
+pub struct Output {
     temp: tempfile::NamedTempFile,
     target: PathBuf,
 }
 
 impl Output {
-    pub(crate) fn create(target: &Path) -> Result<Output> {
+    /// A temporary beside `target` (named for it and this process, so a killed run's leftovers are known).
+    pub fn create(target: &Path) -> Result<Output> {
         let dir = match target.parent() {
             Some(d) if !d.as_os_str().is_empty() => d,
             _ => Path::new("."),
@@ -40,12 +41,12 @@ impl Output {
     }
 
     /// A second handle on the temporary file, for writers that own their file.
-    pub(crate) fn file(&self) -> Result<File> {
+    pub fn file(&self) -> Result<File> {
         self.temp.as_file().try_clone().map_err(|e| Error::io(&self.target, e))
     }
 
     /// Flushes to disk and renames onto the target.
-    pub(crate) fn commit(self) -> Result<()> {
+    pub fn commit(self) -> Result<()> {
         self.temp.as_file().sync_all().map_err(|e| Error::io(&self.target, e))?;
         self.temp
             .persist(&self.target)

@@ -59,25 +59,9 @@ impl ResultStore {
         let path = self.path(tile);
         let file = File::create(&path).map_err(|e| scratch(&path, e))?;
         let mut w = BufWriter::new(file);
-        let mut raw = Vec::with_capacity(BLOCK_RECORDS * RECORD);
         let mut written = 0u64;
         for block in results.chunks(BLOCK_RECORDS) {
-            raw.clear();
-            for r in block {
-                raw.extend_from_slice(&r.index.to_le_bytes());
-                for v in r.xyz {
-                    raw.extend_from_slice(&v.to_le_bytes());
-                }
-                raw.extend_from_slice(&r.score.to_le_bytes());
-                raw.extend_from_slice(&(r.outlier as u32).to_le_bytes());
-                raw.extend_from_slice(&r.passes.to_le_bytes());
-            }
-            let z = zstd::bulk::compress(&raw, 1).map_err(|e| scratch(&path, e))?;
-            w.write_all(&(block.len() as u32).to_le_bytes())
-                .and_then(|_| w.write_all(&(z.len() as u32).to_le_bytes()))
-                .and_then(|_| w.write_all(&z))
-                .map_err(|e| scratch(&path, e))?;
-            written += 8 + z.len() as u64;
+            written += write_block(&mut w, &path, block)?;
         }
         w.flush().map_err(|e| scratch(&path, e))?;
         Ok(written)
@@ -85,24 +69,53 @@ impl ResultStore {
 
     /// Streams the results of `tiles` merged by original index.
     pub fn merge(&self, tiles: &[usize]) -> Result<Merge> {
-        let mut streams = Vec::with_capacity(tiles.len());
-        let mut heap = BinaryHeap::with_capacity(tiles.len());
-        for &t in tiles {
-            let path = self.path(t);
-            let file = File::open(&path).map_err(|e| scratch(&path, e))?;
-            let mut s = Stream {
-                path,
-                file: BufReader::with_capacity(64 << 10, file),
-                block: Vec::new(),
-                pos: 0,
-            };
-            if s.fill()? {
-                heap.push(Reverse((s.block[0].index, streams.len())));
-            }
-            streams.push(s);
-        }
-        Ok(Merge { streams, heap })
+        let paths: Vec<PathBuf> = tiles.iter().map(|&t| self.path(t)).collect();
+        Merge::open(&paths)
     }
+}
+
+/// One block: `[u32 records][u32 compressed bytes][zstd(records)]`; the bytes written.
+fn write_block(w: &mut impl Write, path: &Path, block: &[PointResult]) -> Result<u64> {
+    let mut raw = Vec::with_capacity(block.len() * RECORD);
+    for r in block {
+        raw.extend_from_slice(&r.index.to_le_bytes());
+        for v in r.xyz {
+            raw.extend_from_slice(&v.to_le_bytes());
+        }
+        raw.extend_from_slice(&r.score.to_le_bytes());
+        raw.extend_from_slice(&(r.outlier as u32).to_le_bytes());
+        raw.extend_from_slice(&r.passes.to_le_bytes());
+    }
+    let z = zstd::bulk::compress(&raw, 1).map_err(|e| scratch(path, e))?;
+    w.write_all(&(block.len() as u32).to_le_bytes())
+        .and_then(|_| w.write_all(&(z.len() as u32).to_le_bytes()))
+        .and_then(|_| w.write_all(&z))
+        .map_err(|e| scratch(path, e))?;
+    Ok(8 + z.len() as u64)
+}
+
+/// Writes what is left of `merge` to `target` in the results format (a part of a file cleaned by one job, see
+/// [`crate::catalogue`]): complete or not at all. Returns the results written.
+pub(crate) fn write_merged(merge: &mut Merge, target: &Path) -> Result<u64> {
+    let out = pointclean_io::Output::create(target)?;
+    let mut w = BufWriter::new(out.file()?);
+    let (mut block, mut count) = (Vec::with_capacity(BLOCK_RECORDS), 0u64);
+    while let Some(r) = merge.next_result()? {
+        block.push(r);
+        if block.len() == BLOCK_RECORDS {
+            write_block(&mut w, target, &block)?;
+            count += block.len() as u64;
+            block.clear();
+        }
+    }
+    if !block.is_empty() {
+        write_block(&mut w, target, &block)?;
+        count += block.len() as u64;
+    }
+    w.flush().map_err(|e| scratch(target, e))?;
+    drop(w);
+    out.commit()?;
+    Ok(count)
 }
 
 struct Stream {
@@ -152,6 +165,26 @@ pub(crate) struct Merge {
 }
 
 impl Merge {
+    /// The results of the files at `paths` (each sorted by original index) merged by original index.
+    pub fn open(paths: &[PathBuf]) -> Result<Merge> {
+        let mut streams = Vec::with_capacity(paths.len());
+        let mut heap = BinaryHeap::with_capacity(paths.len());
+        for path in paths {
+            let file = File::open(path).map_err(|e| scratch(path, e))?;
+            let mut s = Stream {
+                path: path.clone(),
+                file: BufReader::with_capacity(64 << 10, file),
+                block: Vec::new(),
+                pos: 0,
+            };
+            if s.fill()? {
+                heap.push(Reverse((s.block[0].index, streams.len())));
+            }
+            streams.push(s);
+        }
+        Ok(Merge { streams, heap })
+    }
+
     /// The next result's original index.
     pub fn peek(&self) -> Option<u64> {
         self.heap.peek().map(|Reverse((i, _))| *i)

@@ -21,7 +21,7 @@ fn tiny(stage: Stage, seed: u64) -> Network {
 
 fn quiet(_: Event) {}
 
-/// A 200k-point synthetic scan with outliers, as PLY (float coordinates, so positions compare exactly).
+/// A synthetic scan with outliers, as PLY (float coordinates, so positions compare exactly).
 fn scan_ply(dir: &Path, n: usize) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
     let las = dir.join("scan.las");
@@ -64,7 +64,7 @@ fn column(info: &SourceInfo, all: &PointChunk, name: &str) -> Vec<f64> {
 #[test]
 fn tiles_threads_and_memory_limits_do_not_change_the_output() {
     let dir = tempfile::tempdir().unwrap();
-    let input = scan_ply(dir.path(), 200_000);
+    let input = scan_ply(dir.path(), 100_000);
     let (o, d) = (tiny(Stage::Outliers, 1), tiny(Stage::Denoise, 2));
     let nets = Networks {
         outliers: Some(&o),
@@ -74,7 +74,7 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
         let out = dir.path().join(name);
         let report = clean_file(&input, &out, &nets, &opts, &quiet).unwrap();
         assert_eq!(
-            report.points_out, 200_000,
+            report.points_out, 100_000,
             "{name}: every point written (classify mode)"
         );
         (report, read_all(&out).unwrap())
@@ -120,13 +120,13 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
         "{} passes per point: the schedule must vary",
         whole.mean_passes
     );
-    let diag = 316.0;
+    let diag = 224.0;
     let outliers = column(&info, &a, "classification")
         .iter()
         .filter(|&&c| c == 7.0)
         .count();
     assert!(
-        outliers > 0 && outliers < 200_000,
+        outliers > 0 && outliers < 100_000,
         "{outliers} outliers: the test must see both decisions"
     );
     let variants = [

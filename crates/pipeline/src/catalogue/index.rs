@@ -1,7 +1,9 @@
-//! Which files a file's halo reaches: an R-tree (`rstar`) of the files' XY bounds, queried with each file's
-//! bounds grown by the halo.
+//! Which files a file's (or a part's) halo reaches: an R-tree (`rstar`) of the files' XY bounds, queried with
+//! the box grown by the halo.
 
 use rstar::{RTree, RTreeObject, AABB};
+
+use pointclean_spatial::Bounds;
 
 use crate::run::InputFile;
 
@@ -19,46 +21,64 @@ impl RTreeObject for Footprint {
     }
 }
 
-fn footprint(file: &InputFile, grow: f64) -> Option<AABB<[f64; 2]>> {
-    let b = file.bounds()?;
-    Some(AABB::from_corners(
-        [b.min[0] - grow, b.min[1] - grow],
-        [b.max[0] + grow, b.max[1] + grow],
-    ))
+fn footprint(b: Bounds, grow: f64) -> AABB<[f64; 2]> {
+    AABB::from_corners([b.min[0] - grow, b.min[1] - grow], [b.max[0] + grow, b.max[1] + grow])
+}
+
+/// The files' XY bounds, to ask which files a box's halo reaches.
+pub struct FileIndex {
+    tree: RTree<Footprint>,
+    grow: f64,
+}
+
+impl FileIndex {
+    /// The index of `files` for halos of width `halo`.
+    pub fn new(files: &[InputFile], halo: f64) -> FileIndex {
+        let tree = RTree::bulk_load(
+            files
+                .iter()
+                .enumerate()
+                .filter_map(|(file, f)| {
+                    f.bounds().map(|b| Footprint {
+                        file,
+                        envelope: footprint(b, 0.0),
+                    })
+                })
+                .collect(),
+        );
+        // The spill's halo test is a Euclidean distance ≤ halo plus a slack for rounding (relative to the
+        // coordinates' size): the box grown by more holds every such point.
+        let size = files
+            .iter()
+            .filter_map(InputFile::bounds)
+            .flat_map(|b| b.min.into_iter().chain(b.max))
+            .fold(1f64, |m, v| m.max(v.abs()));
+        FileIndex {
+            tree,
+            grow: halo * 1.01 + size * 1e-9,
+        }
+    }
+
+    /// The files other than `except` with points within the halo of `bounds` (in XY), in increasing order.
+    pub fn near(&self, bounds: Bounds, except: usize) -> Vec<usize> {
+        let mut v: Vec<usize> = self
+            .tree
+            .locate_in_envelope_intersecting(&footprint(bounds, self.grow))
+            .map(|fp| fp.file)
+            .filter(|&j| j != except)
+            .collect();
+        v.sort_unstable();
+        v
+    }
 }
 
 /// For each file, the other files with points within `halo` of its points' bounds (in XY), in increasing order.
 /// A file without points to clean has no neighbours and is no one's.
 pub fn neighbours(files: &[InputFile], halo: f64) -> Vec<Vec<usize>> {
-    let tree = RTree::bulk_load(
-        files
-            .iter()
-            .enumerate()
-            .filter_map(|(file, f)| footprint(f, 0.0).map(|envelope| Footprint { file, envelope }))
-            .collect(),
-    );
-    // The spill's halo test is a Euclidean distance ≤ halo plus a slack for rounding (relative to the
-    // coordinates' size): the box grown by more holds every such point.
-    let size = files
-        .iter()
-        .filter_map(InputFile::bounds)
-        .flat_map(|b| b.min.into_iter().chain(b.max))
-        .fold(1f64, |m, v| m.max(v.abs()));
-    let grow = halo * 1.01 + size * 1e-9;
+    let index = FileIndex::new(files, halo);
     files
         .iter()
         .enumerate()
-        .map(|(k, f)| {
-            let Some(query) = footprint(f, grow) else {
-                return Vec::new();
-            };
-            let mut v: Vec<usize> = tree
-                .locate_in_envelope_intersecting(&query)
-                .map(|fp| fp.file)
-                .filter(|&j| j != k)
-                .collect();
-            v.sort_unstable();
-            v
-        })
+        .map(|(k, f)| f.bounds().map_or_else(Vec::new, |b| index.near(b, k)))
         .collect()
 }

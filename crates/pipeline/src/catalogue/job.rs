@@ -4,12 +4,17 @@
 //! job is safe. The key is the SHA-256 of everything that decides the output (the inputs it reads and their
 //! digests, the settings, the output options, the networks): planning the same catalogue again gives the same
 //! keys, and a changed input or setting makes the job stale.
+//!
+//! A part's job ([`Part`](crate::run::Part)) writes its points' results beside the output
+//! (`OUTPUT.part-C-of-N.results`, with its own record); the job that finds every part of its file done writes
+//! the output from them (its record's key: the SHA-256 of the parts' keys) and removes them. Two jobs that finish
+//! together may both write it: the same bytes, renamed into place.
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::manifest::Manifest;
+use super::manifest::{Job, Manifest};
 use crate::digest::{file_digest, sha256_hex};
 use crate::error::{Error, Result};
 use crate::run::{self, CleanOptions, Event, Report};
@@ -33,17 +38,19 @@ pub struct JobRecord {
 /// What [`run_job`] did.
 #[derive(Debug, Clone)]
 pub enum JobOutcome {
-    /// The job ran; its record.
+    /// The job ran and wrote its file's output (a whole file, or the last part of one); the output's record.
     Ran(Box<JobRecord>),
+    /// A part's job ran; its part's record, and how many of the file's parts are still to run.
+    PartDone(Box<JobRecord>, usize),
     /// It was done already (same key, same output): nothing was written.
     AlreadyDone(Box<JobRecord>),
 }
 
-/// Where a job stands.
+/// Where a job, or an output, stands.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum JobState {
-    /// Its output and record match the plan.
+    /// Its output (a part's: its results, or the file's output) and record match the plan.
     Done,
     /// No output or no record.
     Missing,
@@ -60,10 +67,32 @@ pub struct JobStatus {
     pub input: PathBuf,
     /// Its output.
     pub output: PathBuf,
+    /// Its part of the input, `[cell, cells]`; `None`: the whole file.
+    pub part: Option<[usize; 2]>,
     /// Where it stands.
     pub state: JobState,
-    /// Points in and out, removed, from its record (done jobs).
+}
+
+/// An output's state, for `plan --status`.
+#[derive(Debug, Clone, Serialize)]
+pub struct OutputStatus {
+    /// The input.
+    pub input: PathBuf,
+    /// The output.
+    pub output: PathBuf,
+    /// Where it stands (a split file's output is missing until its last part is done).
+    pub state: JobState,
+    /// Points in and out, removed, from its record (done outputs).
     pub counts: Option<[u64; 3]>,
+}
+
+/// Every job's and every output's state (`plan --status`).
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanStatus {
+    /// The jobs, in the plan's order.
+    pub jobs: Vec<JobStatus>,
+    /// The outputs, in the inputs' order.
+    pub outputs: Vec<OutputStatus>,
 }
 
 /// The record's path beside `output`.
@@ -71,6 +100,14 @@ pub fn record_path(output: &Path) -> PathBuf {
     let mut name = output.file_name().unwrap_or_default().to_os_string();
     name.push(".done.json");
     output.with_file_name(name)
+}
+
+/// Where a part's job writes its results: beside the output.
+fn part_path(job: &Job) -> Option<PathBuf> {
+    let part = job.part.as_ref()?;
+    let mut name = job.output.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".part-{}-of-{}.results", part.cell, part.cells));
+    Some(job.output.with_file_name(name))
 }
 
 /// The key of job `n` (see the module doc).
@@ -94,38 +131,107 @@ fn key(m: &Manifest, n: usize) -> Result<String> {
     Ok(sha256_hex(what.to_string().as_bytes()))
 }
 
+/// The jobs of input `input`.
+fn jobs_of(m: &Manifest, input: usize) -> Vec<usize> {
+    (0..m.jobs.len()).filter(|&n| m.jobs[n].input == input).collect()
+}
+
+/// The key an output's record holds: its job's, or for a split file the SHA-256 of its parts' keys.
+fn output_key(m: &Manifest, input: usize) -> Result<String> {
+    let jobs = jobs_of(m, input);
+    match jobs[..] {
+        [n] if m.jobs[n].part.is_none() => key(m, n),
+        _ => {
+            let keys = jobs.iter().map(|&n| key(m, n)).collect::<Result<Vec<_>>>()?;
+            Ok(sha256_hex(keys.join("\n").as_bytes()))
+        }
+    }
+}
+
 fn read_record(output: &Path) -> Option<JobRecord> {
     serde_json::from_slice(&std::fs::read(record_path(output)).ok()?).ok()
 }
 
-/// The state of job `n` on disk, and its record where it is done.
-fn state(m: &Manifest, n: usize) -> Result<(JobState, Option<JobRecord>)> {
-    let job = m.job(n)?;
-    if !job.output.exists() {
+/// Whether `path` and its record hold what `key` asks: its state, and the record where it is done.
+fn file_state(path: &Path, key: &str) -> Result<(JobState, Option<JobRecord>)> {
+    if !path.exists() {
         return Ok((JobState::Missing, None));
     }
-    let Some(record) = read_record(&job.output) else {
+    let Some(record) = read_record(path) else {
         return Ok((JobState::Missing, None));
     };
-    if record.key != key(m, n)? || record.job != n {
+    if record.key != key {
         return Ok((JobState::Stale("planned with other inputs or settings".into()), None));
     }
-    let (bytes, sha) = file_digest(&job.output)?;
+    let (bytes, sha) = file_digest(path)?;
     if bytes != record.output_bytes || sha != record.output_sha256 {
         return Ok((JobState::Stale("the output changed after it was written".into()), None));
     }
+    Ok((JobState::Done, Some(record)))
+}
+
+/// The state of input `input`'s output, and its record where it is done.
+fn output_state(m: &Manifest, input: usize) -> Result<(JobState, Option<JobRecord>)> {
+    let output = &m.jobs[jobs_of(m, input)[0]].output;
+    let (state, record) = file_state(output, &output_key(m, input)?)?;
+    let Some(record) = record else {
+        return Ok((state, None));
+    };
     let r = &record.report;
-    let input = &m.prepared.files[job.input];
-    if r.points_in != input.points || r.points_out + r.removed != r.points_in {
+    let file = &m.prepared.files[input];
+    if r.points_in != file.points || r.points_out + r.removed != r.points_in {
         return Ok((
             JobState::Stale(format!(
                 "counts do not add up: {} in (the input has {}), {} out + {} removed",
-                r.points_in, input.points, r.points_out, r.removed
+                r.points_in, file.points, r.points_out, r.removed
             )),
             None,
         ));
     }
     Ok((JobState::Done, Some(record)))
+}
+
+/// The state of job `n`: its file's output where it is done; a part's results where not.
+fn state(m: &Manifest, n: usize) -> Result<(JobState, Option<JobRecord>)> {
+    let job = m.job(n)?;
+    let (state, record) = output_state(m, job.input)?;
+    match (state, part_path(job)) {
+        (JobState::Done, _) => Ok((JobState::Done, record)),
+        (_, Some(results)) => file_state(&results, &key(m, n)?),
+        (state, None) => Ok((state, None)),
+    }
+}
+
+/// Refuses to run job `n` if a file it reads changed since the plan.
+fn check_inputs(m: &Manifest, n: usize) -> Result<()> {
+    let job = m.job(n)?;
+    for k in std::iter::once(job.input).chain(job.neighbours.iter().copied()) {
+        let path = &m.prepared.files[k].path;
+        let (bytes, sha256) = file_digest(path)?;
+        if bytes != m.inputs[k].bytes || sha256 != m.inputs[k].sha256 {
+            return Err(Error::Plan(format!(
+                "{}: changed since it was planned ({bytes} bytes, planned {}); plan again",
+                path.display(),
+                m.inputs[k].bytes
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Records `written` (the output or a part's results) as job `n`'s with `key` and `report`.
+fn record(n: usize, key: String, written: &Path, report: Report) -> Result<JobRecord> {
+    let (output_bytes, output_sha256) = file_digest(written)?;
+    let record = JobRecord {
+        job: n,
+        key,
+        output_bytes,
+        output_sha256,
+        report,
+    };
+    let text = serde_json::to_vec_pretty(&record).map_err(|e| Error::Internal(e.to_string()))?;
+    pointclean_io::write_atomically(&record_path(written), &text)?;
+    Ok(record)
 }
 
 /// Runs job `n` of `m` (see the module doc) with `networks`, which must be the planned ones; `options` gives the
@@ -139,19 +245,8 @@ pub fn run_job(
 ) -> Result<JobOutcome> {
     let job = m.job(n)?;
     m.models.check(networks)?;
-    if let (JobState::Done, Some(record)) = state(m, n)? {
+    if let (JobState::Done, Some(record)) = output_state(m, job.input)? {
         return Ok(JobOutcome::AlreadyDone(Box::new(record)));
-    }
-    for k in std::iter::once(job.input).chain(job.neighbours.iter().copied()) {
-        let path = &m.prepared.files[k].path;
-        let (bytes, sha256) = file_digest(path)?;
-        if bytes != m.inputs[k].bytes || sha256 != m.inputs[k].sha256 {
-            return Err(Error::Plan(format!(
-                "{}: changed since it was planned ({bytes} bytes, planned {}); plan again",
-                path.display(),
-                m.inputs[k].bytes
-            )));
-        }
     }
     if let Some(dir) = job.output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::File {
@@ -160,43 +255,113 @@ pub fn run_job(
         })?;
     }
     let options = m.output.apply(options);
-    // A stale record must not outlive the output it described.
-    let _ = std::fs::remove_file(record_path(&job.output));
-    let report = run::clean_input(
-        &m.prepared,
-        job.input,
-        &job.neighbours,
-        &job.output,
-        networks,
-        &options,
-        progress,
-    )?;
-    let (output_bytes, output_sha256) = file_digest(&job.output)?;
-    let record = JobRecord {
-        job: n,
-        key: key(m, n)?,
-        output_bytes,
-        output_sha256,
-        report,
+    let (Some(part), Some(results)) = (&job.part, part_path(job)) else {
+        check_inputs(m, n)?;
+        // A stale record must not outlive the output it described.
+        let _ = std::fs::remove_file(record_path(&job.output));
+        let report = run::clean_input(
+            &m.prepared,
+            job.input,
+            &job.neighbours,
+            &job.output,
+            networks,
+            &options,
+            progress,
+        )?;
+        let record = record(n, key(m, n)?, &job.output, report)?;
+        return Ok(JobOutcome::Ran(Box::new(record)));
     };
-    let text = serde_json::to_vec_pretty(&record).map_err(|e| Error::Internal(e.to_string()))?;
-    pointclean_io::write_atomically(&record_path(&job.output), &text)?;
-    Ok(JobOutcome::Ran(Box::new(record)))
+    let mine = match file_state(&results, &key(m, n)?)? {
+        (JobState::Done, Some(r)) => r,
+        _ => {
+            check_inputs(m, n)?;
+            let _ = std::fs::remove_file(record_path(&results));
+            let report = run::clean_part(
+                &m.prepared,
+                job.input,
+                part,
+                &job.neighbours,
+                &results,
+                networks,
+                &options,
+                progress,
+            )?;
+            record(n, key(m, n)?, &results, report)?
+        }
+    };
+    let siblings = jobs_of(m, job.input);
+    let mut parts = Vec::new();
+    for &s in &siblings {
+        if let (JobState::Done, Some(r)) = file_state(&part_path(&m.jobs[s]).expect("a part"), &key(m, s)?)? {
+            parts.push(r);
+        }
+    }
+    if parts.len() < siblings.len() {
+        return Ok(JobOutcome::PartDone(Box::new(mine), siblings.len() - parts.len()));
+    }
+    match assemble(m, n, &siblings, &parts, networks, &options, progress) {
+        Ok(record) => Ok(JobOutcome::Ran(Box::new(record))),
+        // Another job that finished at the same time wrote it (and removed the parts first).
+        Err(e) => match output_state(m, job.input)? {
+            (JobState::Done, Some(record)) => Ok(JobOutcome::AlreadyDone(Box::new(record))),
+            _ => Err(e),
+        },
+    }
 }
 
-/// Every job's state (see [`JobState`]).
-pub fn status(m: &Manifest) -> Result<Vec<JobStatus>> {
-    (0..m.jobs.len())
+/// Writes the output of job `n`'s file from the results of its parts (the jobs `siblings`, their records
+/// `parts`), records it and removes the parts.
+fn assemble(
+    m: &Manifest,
+    n: usize,
+    siblings: &[usize],
+    parts: &[JobRecord],
+    networks: &Networks,
+    options: &CleanOptions,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<JobRecord> {
+    let job = m.job(n)?;
+    check_inputs(m, n)?;
+    let paths: Vec<PathBuf> = siblings
+        .iter()
+        .map(|&s| part_path(&m.jobs[s]).expect("a part"))
+        .collect();
+    let _ = std::fs::remove_file(record_path(&job.output));
+    let mut report = run::assemble(&m.prepared, job.input, &paths, &job.output, networks, options, progress)?;
+    report.add_parts_work(parts.iter().map(|r| &r.report));
+    let record = record(n, output_key(m, job.input)?, &job.output, report)?;
+    for p in &paths {
+        let _ = std::fs::remove_file(record_path(p));
+        let _ = std::fs::remove_file(p);
+    }
+    Ok(record)
+}
+
+/// Every job's and output's state (see [`JobState`]).
+pub fn status(m: &Manifest) -> Result<PlanStatus> {
+    let jobs = (0..m.jobs.len())
         .map(|n| {
             let job = &m.jobs[n];
-            let (state, record) = state(m, n)?;
             Ok(JobStatus {
                 job: n,
                 input: m.prepared.files[job.input].path.clone(),
                 output: job.output.clone(),
+                part: job.part.as_ref().map(|p| [p.cell, p.cells]),
+                state: state(m, n)?.0,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let outputs = (0..m.inputs.len())
+        .filter(|&k| !jobs_of(m, k).is_empty())
+        .map(|k| {
+            let (state, record) = output_state(m, k)?;
+            Ok(OutputStatus {
+                input: m.prepared.files[k].path.clone(),
+                output: m.jobs[jobs_of(m, k)[0]].output.clone(),
                 state,
                 counts: record.map(|r| [r.report.points_in, r.report.points_out, r.report.removed]),
             })
         })
-        .collect()
+        .collect::<Result<Vec<_>>>()?;
+    Ok(PlanStatus { jobs, outputs })
 }

@@ -1,18 +1,19 @@
 //! The manifest (`plan.json`): what a catalogue run decided from its scan, the inputs' digests, the model's and
-//! the jobs, each a file with the neighbours its halo reads. A job run from it cleans its file exactly as the
-//! whole catalogue would ([`super::run_job`]).
+//! the jobs, each a file or a part of one ([`Part`]) with the neighbours its halo reads. A job run from it cleans
+//! its points exactly as the whole catalogue would ([`super::run_job`]).
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use super::index::FileIndex;
 use crate::digest::file_digest;
 use crate::error::{Error, Result};
-use crate::run::{CleanOptions, Event, OutlierMode, Prepared};
+use crate::run::{CleanOptions, Event, OutlierMode, Part, Prepared};
 use crate::settings::Networks;
 
 /// The manifest's format; a manifest of another is refused.
-pub const MANIFEST_FORMAT: u32 = 1;
+pub const MANIFEST_FORMAT: u32 = 2;
 
 /// A catalogue's plan (see the module doc).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -29,7 +30,7 @@ pub struct Manifest {
     pub output: OutputSettings,
     /// The networks the jobs must run.
     pub models: ModelRecord,
-    /// The jobs: one per input.
+    /// The jobs: one per input, or one per part of an input split by the plan's job size.
     pub jobs: Vec<Job>,
 }
 
@@ -118,24 +119,29 @@ impl ModelRecord {
     }
 }
 
-/// One job: an input, its output, and the inputs its halo reads.
+/// One job: an input (or a part of it), its output, and the other inputs its halo reads.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Job {
     /// Index into the manifest's inputs.
     pub input: usize,
-    /// Where its output goes.
+    /// Where its output goes (a part's job writes its results beside it; the last part done writes it).
     pub output: PathBuf,
-    /// The inputs within the halo of it (indices).
+    /// The other inputs within the halo of it (indices).
     pub neighbours: Vec<usize>,
+    /// The part of the input this job cleans; `None`: the whole file.
+    pub part: Option<Part>,
 }
 
 /// Scans `inputs` as one catalogue (in path order; each with its output in `outputs`) and plans one job per
-/// file. `model_source` is how the caller names the model ([`ModelRecord::source`]).
+/// file, or, with `job_points`, one per part of about that many points for the files holding more.
+/// `model_source` is how the caller names the model ([`ModelRecord::source`]).
+#[allow(clippy::too_many_arguments)]
 pub fn plan(
     inputs: &[PathBuf],
     outputs: &[PathBuf],
     networks: &Networks,
     options: &CleanOptions,
+    job_points: Option<u64>,
     model_source: serde_json::Value,
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Manifest> {
@@ -149,16 +155,32 @@ pub fn plan(
         .iter()
         .map(|p| file_digest(p).map(|(bytes, sha256)| InputDigest { bytes, sha256 }))
         .collect::<Result<Vec<_>>>()?;
-    let jobs = outputs
-        .into_iter()
-        .zip(neighbours)
-        .enumerate()
-        .map(|(input, (output, neighbours))| Job {
-            input,
-            output,
-            neighbours,
-        })
-        .collect();
+    let index = FileIndex::new(&prepared.files, prepared.halo);
+    let mut jobs = Vec::new();
+    for (input, (output, neighbours)) in outputs.into_iter().zip(neighbours).enumerate() {
+        let file = &prepared.files[input];
+        let parts = match (job_points, file.bounds(), &prepared.settings) {
+            (Some(n), Some(b), Some(_)) if file.cleaned > n => Part::split(b, file.cleaned, n)?,
+            _ => Vec::new(),
+        };
+        if parts.len() < 2 {
+            jobs.push(Job {
+                input,
+                output,
+                neighbours,
+                part: None,
+            });
+            continue;
+        }
+        for part in parts {
+            jobs.push(Job {
+                input,
+                output: output.clone(),
+                neighbours: index.near(part.cells()?.bounds(), input),
+                part: Some(part),
+            });
+        }
+    }
     Ok(Manifest {
         format: MANIFEST_FORMAT,
         version: env!("CARGO_PKG_VERSION").to_string(),

@@ -21,7 +21,7 @@ pub mod index;
 mod job;
 mod manifest;
 
-pub use job::{run_job, status, JobOutcome, JobRecord, JobState, JobStatus};
+pub use job::{run_job, status, JobOutcome, JobRecord, JobState, JobStatus, OutputStatus, PlanStatus};
 pub use manifest::{plan, InputDigest, Job, Manifest, ModelRecord, OutputSettings, MANIFEST_FORMAT};
 
 /// What a catalogue run did: each file's report, and the totals.

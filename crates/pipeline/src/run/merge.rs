@@ -75,6 +75,16 @@ pub(super) enum Dest<'a> {
     Memory(&'a mut CleanedPoints),
 }
 
+impl Dest<'_> {
+    /// The file written; empty for arrays in memory.
+    pub(super) fn path(&self) -> std::path::PathBuf {
+        match self {
+            Dest::File(p) => p.to_path_buf(),
+            Dest::Memory(_) => std::path::PathBuf::new(),
+        }
+    }
+}
+
 /// One chunk's results, as the merge decided them.
 struct Decided {
     xyz: Vec<[f64; 3]>,

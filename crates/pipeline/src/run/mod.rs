@@ -25,11 +25,12 @@ use serde::Serialize;
 
 use crate::airborne::AlsNoise;
 use crate::error::{Error, Result};
-use crate::results::ResultStore;
+use crate::results::{self, ResultStore};
 use crate::settings::{Networks, Settings};
 use crate::Cancel;
 
 mod merge;
+mod part;
 mod plan;
 mod report;
 mod scan;
@@ -37,6 +38,7 @@ mod stale;
 mod workers;
 
 pub use merge::CleanedPoints;
+pub use part::{Part, PartCells};
 pub use plan::Prepared;
 pub use report::{peak_rss, AirborneReport, Event, OutlierCounts, Report, StageSeconds};
 pub use scan::InputFile;
@@ -253,42 +255,29 @@ fn clean_input_to(
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Report> {
     let start = Instant::now();
-    let file = &prepared.files[k];
-    let output = match &dest {
-        merge::Dest::File(p) => p.to_path_buf(),
-        merge::Dest::Memory(_) => PathBuf::new(),
-    };
-    let mut report = Report {
-        input: file.path.clone(),
-        output: output.clone(),
-        outlier_mode: mode,
-        points_in: file.points,
-        skipped_classified: file.points - file.cleaned,
-        ..prepared.report.clone()
-    };
-    let info = file.open()?.info().clone();
-    let target = merge::Target::of(&info, mode, options.scores)?;
+    let output = dest.path();
+    let mut report = file_report(prepared, k, &output, mode);
+    let target = target(prepared, k, mode, options)?;
     let scratch = scratch_parent(options, &output);
     if !output.as_os_str().is_empty() {
         report.stale_removed = stale::remove_stale(&scratch, &output);
     }
     let store = ResultStore::new(&scratch)?;
-    let mut tiles = Vec::new();
-    if let Some(plan) = plan::Plan::for_file(prepared, k, options, progress)? {
-        report.tile_size = plan.tiling.tile_size();
-        let spill = workers::bin(
-            &prepared.files,
-            k,
-            neighbours,
-            options,
-            plan.rules.as_ref(),
-            plan.tiling.clone(),
-            &scratch,
-            progress,
-            &mut report,
-        )?;
-        tiles = workers::clean_tiles(&spill, networks, options, &plan, &store, progress, &mut report)?;
-    }
+    let file = &prepared.files[k];
+    let plan = plan::Plan::for_file(prepared, k, options, progress)?;
+    let tiles = clean_tiles(
+        prepared,
+        k,
+        None,
+        plan,
+        neighbours,
+        networks,
+        options,
+        &scratch,
+        &store,
+        progress,
+        &mut report,
+    )?;
     // A cloud that passed through has no results: every point is written as it was read.
     let results = prepared.settings.is_some().then_some(file.cleaned);
     merge::write(
@@ -301,10 +290,148 @@ fn clean_input_to(
         progress,
         &mut report,
     )?;
+    Ok(finish(report, start))
+}
+
+/// Cleans the points of file `k` of `prepared` in `part` (a cell of the file's part grid, see [`part`]) with
+/// their halo read from the file's other points and from the files `neighbours`, and writes their results to
+/// `results` (complete or not at all) for [`assemble`]. The report counts the part's points (`points_in`) and
+/// its tiles' work; nothing is written for its points yet.
+#[allow(clippy::too_many_arguments)]
+pub fn clean_part(
+    prepared: &Prepared,
+    k: usize,
+    part: &Part,
+    neighbours: &[usize],
+    results: &Path,
+    networks: &Networks,
+    options: &CleanOptions,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<Report> {
+    let start = Instant::now();
+    let file = &prepared.files[k];
+    let mut report = file_report(prepared, k, results, None);
+    let scratch = scratch_parent(options, results);
+    report.stale_removed = stale::remove_stale(&scratch, results);
+    let store = ResultStore::new(&scratch)?;
+    let cells = part.cells()?;
+    let estimate = (file.cleaned as f64 * cells.share()).ceil() as u64;
+    let plan = plan::Plan::for_region(prepared, &file.path, cells.bounds(), estimate, options, progress)?;
+    let tiles = clean_tiles(
+        prepared,
+        k,
+        Some(&cells),
+        plan,
+        neighbours,
+        networks,
+        options,
+        &scratch,
+        &store,
+        progress,
+        &mut report,
+    )?;
+    report.points_in = results::write_merged(&mut store.merge(&tiles)?, results)?;
+    report.points_out = 0;
+    report.skipped_classified = 0;
+    Ok(finish(report, start))
+}
+
+/// Writes file `k` of `prepared` to `output` from the results of its parts (the files [`clean_part`] wrote, every
+/// part's): the file read again, each point with its result, in input order. The report counts the file's
+/// points; the tiles' work is the parts' (their reports, summed in by the caller).
+pub fn assemble(
+    prepared: &Prepared,
+    k: usize,
+    parts: &[PathBuf],
+    output: &Path,
+    networks: &Networks,
+    options: &CleanOptions,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<Report> {
+    let start = Instant::now();
+    let file = &prepared.files[k];
+    let mode = outlier_mode(&file.path, output, networks, options)?;
+    let mut report = file_report(prepared, k, output, mode);
+    let target = target(prepared, k, mode, options)?;
+    report.stale_removed = stale::remove_stale(&scratch_parent(options, output), output);
+    let results = prepared.settings.is_some().then_some(file.cleaned);
+    let merge = results::Merge::open(parts)?;
+    merge::write(
+        file,
+        merge::Dest::File(output),
+        options,
+        &target,
+        merge,
+        results,
+        progress,
+        &mut report,
+    )?;
+    Ok(finish(report, start))
+}
+
+/// The report of a run on file `k` before its work: the run-wide part, the file's counts.
+fn file_report(prepared: &Prepared, k: usize, output: &Path, mode: Option<OutlierMode>) -> Report {
+    let file = &prepared.files[k];
+    Report {
+        input: file.path.clone(),
+        output: output.to_path_buf(),
+        outlier_mode: mode,
+        points_in: file.points,
+        skipped_classified: file.points - file.cleaned,
+        ..prepared.report.clone()
+    }
+}
+
+/// What file `k`'s output holds in outlier `mode`.
+fn target(prepared: &Prepared, k: usize, mode: Option<OutlierMode>, options: &CleanOptions) -> Result<merge::Target> {
+    let info = prepared.files[k].open()?.info().clone();
+    merge::Target::of(&info, mode, options.scores)
+}
+
+/// Bins file `k` (its points in `part`, or all) and its `neighbours`' halo points into `plan`'s tiles and cleans
+/// them into `store`: the tiles holding results. No plan (the run passes through): none.
+#[allow(clippy::too_many_arguments)]
+fn clean_tiles(
+    prepared: &Prepared,
+    k: usize,
+    part: Option<&PartCells>,
+    plan: Option<plan::Plan>,
+    neighbours: &[usize],
+    networks: &Networks,
+    options: &CleanOptions,
+    scratch: &Path,
+    store: &ResultStore,
+    progress: &(dyn Fn(Event) + Sync),
+    report: &mut Report,
+) -> Result<Vec<usize>> {
+    let Some(mut plan) = plan else {
+        return Ok(Vec::new());
+    };
+    report.tile_size = plan.tiling.tile_size();
+    let spill = workers::bin(
+        &prepared.files,
+        k,
+        part,
+        neighbours,
+        options,
+        plan.rules.as_ref(),
+        plan.tiling.clone(),
+        scratch,
+        progress,
+        report,
+    )?;
+    if part.is_some() {
+        plan.count = spill.core_counts().iter().sum();
+    }
+    workers::clean_tiles(&spill, networks, options, &plan, store, progress, report)
+}
+
+/// The report with its total time, rate and peak memory.
+fn finish(mut report: Report, start: Instant) -> Report {
     report.seconds.total = start.elapsed().as_secs_f64();
     report.points_per_second = report.points_in as f64 / report.seconds.total.max(1e-9);
     report.peak_rss_bytes = peak_rss();
-    Ok(report)
+    report
 }
 
 /// Checks a request before any work: an output that is not the input, in a format its extension names, a stage

@@ -57,13 +57,30 @@ impl Plan {
         progress: &(dyn Fn(Event) + Sync),
     ) -> Result<Option<Plan>> {
         let file = &prepared.files[k];
-        let (Some(settings), Some(extent)) = (&prepared.settings, file.bounds()) else {
+        let Some(extent) = file.bounds() else {
             return Ok(None);
         };
-        let (tiling, planned) = tiling(options, extent, file.cleaned, prepared.halo)?;
+        Plan::for_region(prepared, &file.path, extent, file.cleaned, options, progress)
+    }
+
+    /// The tiles over `extent`, where `count` points of the run's file `name` are cleaned (an estimate is
+    /// enough: it sizes the tiles; [`Plan::count`] is checked against the results); `None` where the run passes
+    /// through.
+    pub(super) fn for_region(
+        prepared: &Prepared,
+        name: &Path,
+        extent: Bounds,
+        count: u64,
+        options: &CleanOptions,
+        progress: &(dyn Fn(Event) + Sync),
+    ) -> Result<Option<Plan>> {
+        let Some(settings) = &prepared.settings else {
+            return Ok(None);
+        };
+        let (tiling, planned) = tiling(options, extent, count, prepared.halo)?;
         progress(Event::Note(format!(
             "{}: {} tile(s) of {:.3}",
-            file.path.display(),
+            name.display(),
             tiling.len(),
             tiling.tile_size()
         )));
@@ -72,7 +89,7 @@ impl Plan {
             tiling,
             planned,
             rules: prepared.rules.clone(),
-            count: file.cleaned,
+            count,
         }))
     }
 }

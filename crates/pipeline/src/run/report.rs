@@ -103,6 +103,50 @@ pub struct Report {
     pub stale_removed: Vec<PathBuf>,
 }
 
+impl Report {
+    /// Adds the tiles' work of a file's parts (their reports, see [`super::clean_part`]) to this report of the
+    /// file written from them: tiles, patches, who flagged the outliers, what the airborne rules left, the
+    /// clean stage's seconds; the halo overhead and passes weighted by each part's points.
+    pub fn add_parts_work<'a>(&mut self, parts: impl IntoIterator<Item = &'a Report>) {
+        let (mut loaded, mut passes, mut cleaned) = (0.0, 0.0, 0u64);
+        for p in parts {
+            self.tiles += p.tiles;
+            self.workers = self.workers.max(p.workers);
+            self.tile_size = self.tile_size.max(p.tile_size);
+            self.outlier_patches += p.outlier_patches;
+            self.denoise_patches += p.denoise_patches;
+            let (o, q) = (&mut self.outliers_by, &p.outliers_by);
+            o.network += q.network;
+            o.isolation += q.isolation;
+            o.off_surface += q.off_surface;
+            o.spacing += q.spacing;
+            if let (Some(a), Some(b)) = (&mut self.airborne, &p.airborne) {
+                a.low_noise += b.low_noise;
+                a.high_noise += b.high_noise;
+                a.left_by_class += b.left_by_class;
+                a.left_by_returns += b.left_by_returns;
+                a.left_by_geometry += b.left_by_geometry;
+                a.left_by_fit += b.left_by_fit;
+            }
+            let (s, t) = (&mut self.seconds, &p.seconds);
+            s.bin += t.bin;
+            s.clean += t.clean;
+            s.load += t.load;
+            s.patches += t.patches;
+            s.outlier_network += t.outlier_network;
+            s.denoise_network += t.denoise_network;
+            s.neighbours += t.neighbours;
+            loaded += p.halo_overhead * p.points_in as f64;
+            passes += p.mean_passes * p.points_in as f64;
+            cleaned += p.points_in;
+        }
+        if cleaned > 0 {
+            self.halo_overhead = loaded / cleaned as f64;
+            self.mean_passes = passes / cleaned as f64;
+        }
+    }
+}
+
 /// What the airborne rules did in a run ([`Report::airborne`]).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct AirborneReport {

@@ -10,6 +10,7 @@ use std::time::Instant;
 use crossbeam_channel::bounded;
 use pointclean_spatial::{Spill, SpillWriter, Tiling};
 
+use super::part::PartCells;
 use super::plan::Plan;
 use super::scan::{records, skipped, stream, InputFile};
 use super::{CleanOptions, Event, OutlierCounts, Report};
@@ -21,11 +22,13 @@ use crate::tile::{clean_tile, TileInput, TileStats};
 
 /// Reads file `core` of `files` again and bins every point of it that is cleaned into its tile of `tiling`, with
 /// its role tag (on an airborne tile, from `rules`); then the points of the `neighbours` within the halo, as
-/// halo-only points. Indices are the run's (file offset + index in the file).
+/// halo-only points. With a `part`, only the file's points in that part are cores, the others halo-only.
+/// Indices are the run's (file offset + index in the file).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn bin(
     files: &[InputFile],
     core: usize,
+    part: Option<&PartCells>,
     neighbours: &[usize],
     options: &CleanOptions,
     rules: Option<&RoleRules>,
@@ -45,17 +48,30 @@ pub(super) fn bin(
     });
     let mut writer = SpillWriter::new(tiling, Some(scratch), 64 << 20)?;
     for k in std::iter::once(core).chain(neighbours.iter().copied()) {
-        bin_file(&files[k], k == core, options, rules, &mut writer, progress)?;
+        let cores = match (k == core, part) {
+            (false, _) => Cores::None,
+            (true, None) => Cores::All,
+            (true, Some(p)) => Cores::Part(p),
+        };
+        bin_file(&files[k], cores, options, rules, &mut writer, progress)?;
     }
     let spill = writer.finish()?;
     report.seconds.bin = t.elapsed().as_secs_f64();
     Ok(spill)
 }
 
-/// Bins the points of `file` that are cleaned: into their tiles' cores where `core`, else as halo-only points.
+/// Which of a file's points are cores.
+enum Cores<'a> {
+    All,
+    Part(&'a PartCells),
+    None,
+}
+
+/// Bins the points of `file` that are cleaned: into their tiles' cores where `cores` says, else as halo-only
+/// points.
 fn bin_file(
     file: &InputFile,
-    core: bool,
+    cores: Cores,
     options: &CleanOptions,
     rules: Option<&RoleRules>,
     writer: &mut SpillWriter,
@@ -70,6 +86,11 @@ fn bin_file(
                 _ => role::ANY,
             };
             let index = file.offset + chunk.index[i];
+            let core = match cores {
+                Cores::All => true,
+                Cores::Part(p) => p.holds(&chunk.xyz[i]),
+                Cores::None => false,
+            };
             if core {
                 writer.push_tagged(index, chunk.xyz[i], tag)?;
             } else {

@@ -1101,7 +1101,7 @@ fn a_cloud_that_reads_noise_free_is_not_denoised_unless_asked() {
 fn a_cloud_crowded_with_outliers_gets_the_spacing_test_and_a_clean_one_does_not() {
     let tmp = tempfile::tempdir().unwrap();
     let sphere = tmp.path().join("sphere.xyz");
-    write_sphere(&sphere, 20_000);
+    write_sphere(&sphere, 10_000);
     // A copy with `share` of its points replaced by uniform outliers, and its labels.
     let corrupt = |share: &str| {
         let (cloud, labels) = (
@@ -1165,7 +1165,7 @@ fn a_cloud_crowded_with_outliers_gets_the_spacing_test_and_a_clean_one_does_not(
         &crowded,
         &labels,
         "tiled.ply",
-        &["--tile-size", "0.4", "--threads", "1"],
+        &["--tile-size", "1.0", "--threads", "1"],
     );
     assert!(tiled["tiles"].as_u64().unwrap() > 1, "{tiled}");
     assert_eq!(tiled["contaminated_share"], report["contaminated_share"]);

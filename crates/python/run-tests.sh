@@ -7,6 +7,8 @@ root=$PWD
 venv=$root/target/python-venv
 [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "maturin>=1.7,<2" pytest numpy laspy lazrs
-cargo build --quiet -p pointclean-cli
+# The binary the Rust tests use (built as `cargo test --workspace` builds it: `cargo build -p pointclean-cli`
+# alone resolves other features and compiles every dependency a second time).
+cargo test --workspace --no-run --quiet
 (cd crates/python && VIRTUAL_ENV=$venv PATH=$venv/bin:$PATH maturin develop --quiet)
 POINTCLEAN_BIN=$root/target/debug/pointclean "$venv/bin/python" -m pytest -q crates/python/tests

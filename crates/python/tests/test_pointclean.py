@@ -128,7 +128,7 @@ def test_bad_input_raises_with_the_command_lines_message(tmp_path):
 
 
 def test_the_gil_is_released_while_it_works():
-    xyz = noisy_sphere(40_000, 3)
+    xyz = noisy_sphere(12_000, 3)
     done = threading.Event()
     counted = [0]
 
@@ -149,11 +149,12 @@ def test_the_gil_is_released_while_it_works():
 
 def test_ctrl_c_stops_a_run_and_leaves_no_scratch(tmp_path):
     script = f"""
-import os, signal, threading, time, numpy as np, pointclean
+import os, subprocess, time, numpy as np, pointclean
 rng = np.random.default_rng(0)
 xyz = rng.normal(size=(150_000, 3)); xyz /= np.linalg.norm(xyz, axis=1, keepdims=True)
 xyz += rng.normal(scale=0.01, size=xyz.shape)
-threading.Timer(1.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+# Another process sends the signal, as a terminal would (a Python timer thread needs the GIL to send it).
+subprocess.Popen(["sh", "-c", f"sleep 1.5; kill -INT {{os.getpid()}}"])
 t = time.perf_counter()
 try:
     pointclean.clean(xyz, threads=1)

@@ -265,7 +265,7 @@ fn clean_input_to(
     let store = ResultStore::new(&scratch)?;
     let file = &prepared.files[k];
     let plan = plan::Plan::for_file(prepared, k, options, progress)?;
-    let tiles = clean_tiles(
+    let tiles = bin_and_clean(
         prepared,
         k,
         None,
@@ -317,7 +317,7 @@ pub fn clean_part(
     let cells = part.cells()?;
     let estimate = (file.cleaned as f64 * cells.share()).ceil() as u64;
     let plan = plan::Plan::for_region(prepared, &file.path, cells.bounds(), estimate, options, progress)?;
-    let tiles = clean_tiles(
+    let tiles = bin_and_clean(
         prepared,
         k,
         Some(&cells),
@@ -391,7 +391,7 @@ fn target(prepared: &Prepared, k: usize, mode: Option<OutlierMode>, options: &Cl
 /// Bins file `k` (its points in `part`, or all) and its `neighbours`' halo points into `plan`'s tiles and cleans
 /// them into `store`: the tiles holding results. No plan (the run passes through): none.
 #[allow(clippy::too_many_arguments)]
-fn clean_tiles(
+fn bin_and_clean(
     prepared: &Prepared,
     k: usize,
     part: Option<&PartCells>,

@@ -106,7 +106,8 @@ pub struct Report {
 impl Report {
     /// Adds the tiles' work of a file's parts (their reports, see [`super::clean_part`]) to this report of the
     /// file written from them: tiles, patches, who flagged the outliers, what the airborne rules left, the
-    /// clean stage's seconds; the halo overhead and passes weighted by each part's points.
+    /// clean stage's seconds; the halo overhead and passes weighted by each part's points. The total seconds
+    /// become the parts' and the writing's together (the file's jobs one after another), and the rate with them.
     pub fn add_parts_work<'a>(&mut self, parts: impl IntoIterator<Item = &'a Report>) {
         let (mut loaded, mut passes, mut cleaned) = (0.0, 0.0, 0u64);
         for p in parts {
@@ -129,6 +130,7 @@ impl Report {
                 a.left_by_fit += b.left_by_fit;
             }
             let (s, t) = (&mut self.seconds, &p.seconds);
+            s.total += t.total;
             s.bin += t.bin;
             s.clean += t.clean;
             s.load += t.load;
@@ -144,6 +146,7 @@ impl Report {
             self.halo_overhead = loaded / cleaned as f64;
             self.mean_passes = passes / cleaned as f64;
         }
+        self.points_per_second = self.points_in as f64 / self.seconds.total.max(1e-9);
     }
 }
 

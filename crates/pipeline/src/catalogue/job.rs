@@ -191,14 +191,13 @@ fn output_state(m: &Manifest, input: usize) -> Result<(JobState, Option<JobRecor
     Ok((JobState::Done, Some(record)))
 }
 
-/// The state of job `n`: its file's output where it is done; a part's results where not.
-fn state(m: &Manifest, n: usize) -> Result<(JobState, Option<JobRecord>)> {
+/// The state of job `n` given its file's output's (`output`): done where the output is; else a part's results'.
+fn state(m: &Manifest, n: usize, output: &JobState) -> Result<JobState> {
     let job = m.job(n)?;
-    let (state, record) = output_state(m, job.input)?;
-    match (state, part_path(job)) {
-        (JobState::Done, _) => Ok((JobState::Done, record)),
-        (_, Some(results)) => file_state(&results, &key(m, n)?),
-        (state, None) => Ok((state, None)),
+    match (output, part_path(job)) {
+        (JobState::Done, _) => Ok(JobState::Done),
+        (_, Some(results)) => Ok(file_state(&results, &key(m, n)?)?.0),
+        (state, None) => Ok(state.clone()),
     }
 }
 
@@ -337,8 +336,20 @@ fn assemble(
     Ok(record)
 }
 
-/// Every job's and output's state (see [`JobState`]).
+/// Every job's and output's state (see [`JobState`]); each output read once, however many parts it has.
 pub fn status(m: &Manifest) -> Result<PlanStatus> {
+    let mut outputs = Vec::new();
+    let mut states = vec![JobState::Missing; m.inputs.len()];
+    for k in (0..m.inputs.len()).filter(|&k| !jobs_of(m, k).is_empty()) {
+        let (state, record) = output_state(m, k)?;
+        states[k] = state.clone();
+        outputs.push(OutputStatus {
+            input: m.prepared.files[k].path.clone(),
+            output: m.jobs[jobs_of(m, k)[0]].output.clone(),
+            state,
+            counts: record.map(|r| [r.report.points_in, r.report.points_out, r.report.removed]),
+        });
+    }
     let jobs = (0..m.jobs.len())
         .map(|n| {
             let job = &m.jobs[n];
@@ -347,19 +358,7 @@ pub fn status(m: &Manifest) -> Result<PlanStatus> {
                 input: m.prepared.files[job.input].path.clone(),
                 output: job.output.clone(),
                 part: job.part.as_ref().map(|p| [p.cell, p.cells]),
-                state: state(m, n)?.0,
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let outputs = (0..m.inputs.len())
-        .filter(|&k| !jobs_of(m, k).is_empty())
-        .map(|k| {
-            let (state, record) = output_state(m, k)?;
-            Ok(OutputStatus {
-                input: m.prepared.files[k].path.clone(),
-                output: m.jobs[jobs_of(m, k)[0]].output.clone(),
-                state,
-                counts: record.map(|r| [r.report.points_in, r.report.points_out, r.report.removed]),
+                state: state(m, n, &states[job.input])?,
             })
         })
         .collect::<Result<Vec<_>>>()?;

@@ -151,7 +151,7 @@ def test_ctrl_c_stops_a_run_and_leaves_no_scratch(tmp_path):
     script = f"""
 import os, signal, subprocess, time, numpy as np, pointclean
 # Python leaves SIGINT ignored where it started ignored (a background job of a non-interactive shell): a terminal's
-# Ctrl-C is what the test plays, so take it as a terminal session would.
+# Ctrl-C is what the test plays, so take it as a terminal would.
 signal.signal(signal.SIGINT, signal.default_int_handler)
 rng = np.random.default_rng(0)
 xyz = rng.normal(size=(150_000, 3)); xyz /= np.linalg.norm(xyz, axis=1, keepdims=True)

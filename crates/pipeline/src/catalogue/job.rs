@@ -201,10 +201,9 @@ fn state(m: &Manifest, n: usize, output: &JobState) -> Result<JobState> {
     }
 }
 
-/// Refuses to run job `n` if a file it reads changed since the plan.
-fn check_inputs(m: &Manifest, n: usize) -> Result<()> {
-    let job = m.job(n)?;
-    for k in std::iter::once(job.input).chain(job.neighbours.iter().copied()) {
+/// Refuses to go on if one of the inputs `files` changed since the plan.
+fn check_inputs(m: &Manifest, files: impl IntoIterator<Item = usize>) -> Result<()> {
+    for k in files {
         let path = &m.prepared.files[k].path;
         let (bytes, sha256) = file_digest(path)?;
         if bytes != m.inputs[k].bytes || sha256 != m.inputs[k].sha256 {
@@ -216,6 +215,11 @@ fn check_inputs(m: &Manifest, n: usize) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The files job `n` reads: its input, then its neighbours.
+fn reads(job: &Job) -> impl Iterator<Item = usize> + '_ {
+    std::iter::once(job.input).chain(job.neighbours.iter().copied())
 }
 
 /// Records `written` (the output or a part's results) as job `n`'s with `key` and `report`.
@@ -255,7 +259,7 @@ pub fn run_job(
     }
     let options = m.output.apply(options);
     let (Some(part), Some(results)) = (&job.part, part_path(job)) else {
-        check_inputs(m, n)?;
+        check_inputs(m, reads(job))?;
         // A stale record must not outlive the output it described.
         let _ = std::fs::remove_file(record_path(&job.output));
         let report = run::clean_input(
@@ -270,10 +274,13 @@ pub fn run_job(
         let record = record(n, key(m, n)?, &job.output, report)?;
         return Ok(JobOutcome::Ran(Box::new(record)));
     };
+    // Whether this run has checked the input (a part done earlier has not).
+    let mut checked = false;
     let mine = match file_state(&results, &key(m, n)?)? {
         (JobState::Done, Some(r)) => r,
         _ => {
-            check_inputs(m, n)?;
+            check_inputs(m, reads(job))?;
+            checked = true;
             let _ = std::fs::remove_file(record_path(&results));
             let report = run::clean_part(
                 &m.prepared,
@@ -291,14 +298,18 @@ pub fn run_job(
     let siblings = jobs_of(m, job.input);
     let mut parts = Vec::new();
     for &s in &siblings {
-        if let (JobState::Done, Some(r)) = file_state(&part_path(&m.jobs[s]).expect("a part"), &key(m, s)?)? {
-            parts.push(r);
+        let path = part_path(&m.jobs[s]).ok_or_else(|| Error::Internal("a split file's job is no part".into()))?;
+        if let (JobState::Done, Some(r)) = file_state(&path, &key(m, s)?)? {
+            parts.push((path, r));
         }
     }
     if parts.len() < siblings.len() {
         return Ok(JobOutcome::PartDone(Box::new(mine), siblings.len() - parts.len()));
     }
-    match assemble(m, n, &siblings, &parts, networks, &options, progress) {
+    if !checked {
+        check_inputs(m, [job.input])?;
+    }
+    match assemble(m, n, &parts, networks, &options, progress) {
         Ok(record) => Ok(JobOutcome::Ran(Box::new(record))),
         // Another job that finished at the same time wrote it (and removed the parts first).
         Err(e) => match output_state(m, job.input)? {
@@ -308,26 +319,21 @@ pub fn run_job(
     }
 }
 
-/// Writes the output of job `n`'s file from the results of its parts (the jobs `siblings`, their records
-/// `parts`), records it and removes the parts.
+/// Writes the output of job `n`'s file from its parts' results (every part's path and record), records it and
+/// removes the parts.
 fn assemble(
     m: &Manifest,
     n: usize,
-    siblings: &[usize],
-    parts: &[JobRecord],
+    parts: &[(PathBuf, JobRecord)],
     networks: &Networks,
     options: &CleanOptions,
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<JobRecord> {
     let job = m.job(n)?;
-    check_inputs(m, n)?;
-    let paths: Vec<PathBuf> = siblings
-        .iter()
-        .map(|&s| part_path(&m.jobs[s]).expect("a part"))
-        .collect();
+    let paths: Vec<PathBuf> = parts.iter().map(|(p, _)| p.clone()).collect();
     let _ = std::fs::remove_file(record_path(&job.output));
     let mut report = run::assemble(&m.prepared, job.input, &paths, &job.output, networks, options, progress)?;
-    report.add_parts_work(parts.iter().map(|r| &r.report));
+    report.add_parts_work(parts.iter().map(|(_, r)| &r.report));
     let record = record(n, output_key(m, job.input)?, &job.output, report)?;
     for p in &paths {
         let _ = std::fs::remove_file(record_path(p));

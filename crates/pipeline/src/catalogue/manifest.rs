@@ -214,7 +214,15 @@ impl Manifest {
                 m.format
             )));
         }
-        if m.inputs.len() != m.prepared.files.len() || m.jobs.iter().any(|j| j.input >= m.inputs.len()) {
+        // Each input: one job for the whole file, or jobs that are all parts of it.
+        let mixed = |k: usize| {
+            let jobs: Vec<&Job> = m.jobs.iter().filter(|j| j.input == k).collect();
+            jobs.len() > 1 && jobs.iter().any(|j| j.part.is_none())
+        };
+        if m.inputs.len() != m.prepared.files.len()
+            || m.jobs.iter().any(|j| j.input >= m.inputs.len())
+            || (0..m.inputs.len()).any(mixed)
+        {
             return Err(Error::Plan(format!(
                 "{}: the plan's inputs and jobs disagree",
                 path.display()

@@ -163,10 +163,8 @@ pub fn clean_file(
     let start = Instant::now();
     check_request(input, output, networks, options)?;
     let prepared = prepare(&[input.to_path_buf()], networks, options, progress)?;
-    let mut report = clean_input(&prepared, 0, &[], output, networks, options, progress)?;
-    report.seconds.total = start.elapsed().as_secs_f64();
-    report.points_per_second = report.points_in as f64 / report.seconds.total.max(1e-9);
-    Ok(report)
+    let report = clean_input(&prepared, 0, &[], output, networks, options, progress)?;
+    Ok(finish(report, start))
 }
 
 /// Scans `inputs` as one cloud (in this order) and decides the run's settings: the first half of a run, shared
@@ -237,10 +235,8 @@ pub fn clean_points(
     let prepared = prepare_inputs(vec![InputFile::memory(name, cloud)], networks, options, progress)?;
     let mut points = CleanedPoints::default();
     let to = merge::Dest::Memory(&mut points);
-    let mut report = clean_input_to(&prepared, 0, &[], to, mode, networks, options, progress)?;
-    report.seconds.total = start.elapsed().as_secs_f64();
-    report.points_per_second = report.points_in as f64 / report.seconds.total.max(1e-9);
-    Ok((points, report))
+    let report = clean_input_to(&prepared, 0, &[], to, mode, networks, options, progress)?;
+    Ok((points, finish(report, start)))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -262,19 +258,15 @@ fn clean_input_to(
     if !output.as_os_str().is_empty() {
         report.stale_removed = stale::remove_stale(&scratch, &output);
     }
-    let store = ResultStore::new(&scratch)?;
     let file = &prepared.files[k];
-    let plan = plan::Plan::for_file(prepared, k, options, progress)?;
-    let tiles = bin_and_clean(
+    let (store, tiles) = bin_and_clean(
         prepared,
         k,
         None,
-        plan,
         neighbours,
         networks,
         options,
         &scratch,
-        &store,
         progress,
         &mut report,
     )?;
@@ -309,24 +301,18 @@ pub fn clean_part(
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Report> {
     let start = Instant::now();
-    let file = &prepared.files[k];
     let mut report = file_report(prepared, k, results, None);
     let scratch = scratch_parent(options, results);
     report.stale_removed = stale::remove_stale(&scratch, results);
-    let store = ResultStore::new(&scratch)?;
     let cells = part.cells()?;
-    let estimate = (file.cleaned as f64 * cells.share()).ceil() as u64;
-    let plan = plan::Plan::for_region(prepared, &file.path, cells.bounds(), estimate, options, progress)?;
-    let tiles = bin_and_clean(
+    let (store, tiles) = bin_and_clean(
         prepared,
         k,
         Some(&cells),
-        plan,
         neighbours,
         networks,
         options,
         &scratch,
-        &store,
         progress,
         &mut report,
     )?;
@@ -388,24 +374,31 @@ fn target(prepared: &Prepared, k: usize, mode: Option<OutlierMode>, options: &Cl
     merge::Target::of(&info, mode, options.scores)
 }
 
-/// Bins file `k` (its points in `part`, or all) and its `neighbours`' halo points into `plan`'s tiles and cleans
-/// them into `store`: the tiles holding results. No plan (the run passes through): none.
+/// Bins file `k` (its points in `part`, or all) and its `neighbours`' halo points into tiles and cleans them into a
+/// results store in `scratch`: the store and the tiles holding results (none where the run passes through).
 #[allow(clippy::too_many_arguments)]
 fn bin_and_clean(
     prepared: &Prepared,
     k: usize,
     part: Option<&PartCells>,
-    plan: Option<plan::Plan>,
     neighbours: &[usize],
     networks: &Networks,
     options: &CleanOptions,
     scratch: &Path,
-    store: &ResultStore,
     progress: &(dyn Fn(Event) + Sync),
     report: &mut Report,
-) -> Result<Vec<usize>> {
+) -> Result<(ResultStore, Vec<usize>)> {
+    let store = ResultStore::new(scratch)?;
+    let file = &prepared.files[k];
+    let plan = match part {
+        None => plan::Plan::for_file(prepared, k, options, progress)?,
+        Some(cells) => {
+            let estimate = (file.cleaned as f64 * cells.share()).ceil() as u64;
+            plan::Plan::for_region(prepared, &file.path, cells.bounds(), estimate, options, progress)?
+        }
+    };
     let Some(mut plan) = plan else {
-        return Ok(Vec::new());
+        return Ok((store, Vec::new()));
     };
     report.tile_size = plan.tiling.tile_size();
     let spill = workers::bin(
@@ -423,7 +416,8 @@ fn bin_and_clean(
     if part.is_some() {
         plan.count = spill.core_counts().iter().sum();
     }
-    workers::clean_tiles(&spill, networks, options, &plan, store, progress, report)
+    let tiles = workers::clean_tiles(&spill, networks, options, &plan, &store, progress, report)?;
+    Ok((store, tiles))
 }
 
 /// The report with its total time, rate and peak memory.

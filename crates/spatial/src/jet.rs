@@ -84,6 +84,29 @@ impl<const N: usize> Jet<N> {
         (ssr / (local.len() - 6) as f64).sqrt()
     }
 
+    /// Excess kurtosis of the fit's residuals (`m4 / m2² − 3`): about 0 where the points sample one surface with
+    /// Gaussian noise, near −2 where they split between two sheets either side of the fit (a thin wall's two
+    /// faces); `NaN` without a fit or without residuals.
+    pub fn residual_kurtosis(&self) -> f64 {
+        if self.coef.is_none() {
+            return f64::NAN;
+        }
+        let local = &self.local[..self.len];
+        let (mut m2, mut m4) = (0.0, 0.0);
+        for p in local {
+            let e2 = (p[2] - self.height(p)).powi(2);
+            m2 += e2;
+            m4 += e2 * e2;
+        }
+        let n = local.len() as f64;
+        let (m2, m4) = (m2 / n, m4 / n);
+        if m2 > 0.0 {
+            m4 / (m2 * m2) - 3.0
+        } else {
+            f64::NAN
+        }
+    }
+
     /// `p`'s distance from the fitted surface along the normal; `None` without a fit.
     pub fn offset(&self, p: [f64; 3]) -> Option<f64> {
         self.coef?;
@@ -138,5 +161,38 @@ mod tests {
         let n = [-0.3, -0.1, 1.0].map(|v: f64| v / (1.0f64 + 0.09 + 0.01).sqrt());
         let off = [2.5 + 0.2 * n[0], 2.5 + 0.2 * n[1], 0.3 * 2.5 + 0.1 * 2.5 + 0.2 * n[2]];
         assert!((jet.offset(off).unwrap() - 0.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn residuals_split_between_two_sheets_read_a_low_kurtosis_and_gaussian_ones_about_zero() {
+        let mut rng = crate::SplitMix64::new(3);
+        let mut gauss = move || {
+            let (u, v) = (rng.uniform().max(1e-300), rng.uniform());
+            (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+        };
+        let grid = |i: usize| ((i % 11) as f64 - 5.0, (i / 11) as f64 - 5.0);
+        // One plane with Gaussian noise of σ 0.1 along z.
+        let one: Vec<[f64; 3]> = (0..121).map(|i| [grid(i).0, grid(i).1, 0.1 * gauss()]).collect();
+        // Two parallel sheets 6σ apart, alternating, the same noise.
+        let two: Vec<[f64; 3]> = (0..121)
+            .map(|i| {
+                [
+                    grid(i).0,
+                    grid(i).1,
+                    if i % 2 == 0 { 0.3 } else { -0.3 } + 0.1 * gauss(),
+                ]
+            })
+            .collect();
+        let (k1, k2) = (
+            Jet::<128>::fit(one.iter().copied()).residual_kurtosis(),
+            Jet::<128>::fit(two.iter().copied()).residual_kurtosis(),
+        );
+        assert!(k1.abs() < 0.8, "one sheet: {k1}");
+        assert!(k2 < -1.2, "two sheets: {k2}");
+        let flat: Vec<[f64; 3]> = (0..121).map(|i| [grid(i).0, grid(i).1, 0.0]).collect();
+        assert!(
+            Jet::<128>::fit(flat.into_iter()).residual_kurtosis().is_nan(),
+            "no residuals"
+        );
     }
 }

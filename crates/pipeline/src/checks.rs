@@ -5,7 +5,7 @@ use pointclean_spatial::{par_map, SplitMix64};
 
 use crate::error::Result;
 use crate::network::Network;
-use crate::noise::{lower_median, whole_cloud_noise};
+use crate::noise::{lower_median, whole_cloud_noise, Fits};
 use crate::outlier_tests::{spacing_distance, SPACING_K};
 use crate::settings::{Networks, Settings};
 use crate::tile::{scores_at, whole_cloud};
@@ -146,11 +146,18 @@ impl Settings {
             return None;
         }
         // The run's own neighbourhoods, and the wide fits only where the key reads them, as in the tiles.
-        let keys: Vec<f64> = whole_cloud_noise(sample, self, !schedule.density.is_empty())
-            .into_iter()
-            .map(|e| schedule.key(e, self.radius))
-            .filter(|k| !k.is_nan())
-            .collect();
+        let keys: Vec<f64> = whole_cloud_noise(
+            sample,
+            self,
+            Fits {
+                wide: !schedule.density.is_empty(),
+                sheets: false,
+            },
+        )
+        .into_iter()
+        .map(|e| schedule.key(e, self.radius))
+        .filter(|k| !k.is_nan())
+        .collect();
         let clean = keys.iter().filter(|&&k| k < NOISE_FREE_KEY).count();
         let share = if keys.is_empty() {
             0.0

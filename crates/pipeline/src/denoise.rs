@@ -9,7 +9,7 @@ use pointclean_spatial::{par_map, Cloud, Jet};
 use crate::error::Result;
 use crate::inflation::{inflation_neighbours, Lists};
 use crate::network::Network;
-use crate::noise::noise_estimates;
+use crate::noise::{noise_estimates, Fits};
 use crate::predict::predict;
 use crate::reach::Reach;
 use crate::schedule::{scale_weights, PassSchedule, JET_MAX_POINTS, JET_NEIGHBOURS};
@@ -116,15 +116,14 @@ fn per_point(m: &Members, s: &Settings, reach: &Reach, fit_margin: f64, margin: 
     let Some(schedule) = &s.schedule else {
         return per;
     };
-    let wide = !schedule.density.is_empty();
-    let noise = noise_estimates(&m.cloud, &m.neighbours, &m.dist, fit_margin, margin, wide, s);
+    let fits = Fits::of(schedule);
+    let noise = noise_estimates(&m.cloud, &m.neighbours, &m.dist, fit_margin, margin, fits, s);
     for (j, &e) in noise.iter().enumerate() {
-        let v = schedule.key(e, s.radius);
-        per.jets[j] = schedule.jet_with_key(e, v, s.radius);
-        let (p, step) = schedule.at(v);
-        per.passes[j] = p.min(reach.passes as f64);
-        per.steps[j] = step;
-        per.weights[j] = scale_weights(&per.scales, schedule.scale_at(v));
+        let plan = schedule.plan(e, s.radius);
+        per.jets[j] = (plan.jet, plan.jet_points);
+        per.passes[j] = plan.passes.min(reach.passes as f64);
+        per.steps[j] = plan.step;
+        per.weights[j] = scale_weights(&per.scales, plan.scale);
     }
     per
 }

@@ -55,6 +55,6 @@ pub use run::{
     clean_file, clean_points, peak_rss, AirborneMode, AirborneReport, CleanOptions, CleanedPoints, Event,
     OutlierCounts, OutlierMode, Report, NOISE_CLASSES, SCORE_ATTRIBUTE,
 };
-pub use schedule::{Knot, PassSchedule, SparseJet, JET_NEIGHBOURS, SPARSE_JET};
+pub use schedule::{Knot, PassSchedule, PointPlan, SparseJet, ThinWalls, JET_NEIGHBOURS, SPARSE_JET, THIN_WALLS};
 pub use settings::{Networks, Settings};
 pub use tile::{clean_cloud, clean_tile, outlier_scores_at, Cleaned, TileInput, TileStats};

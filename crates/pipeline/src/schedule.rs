@@ -31,6 +31,9 @@ pub struct PassSchedule {
     pub density: Vec<(f64, f64)>,
     /// More of the local jet where the points are sparse; `None`: the knots' weights alone.
     pub sparse_jet: Option<SparseJet>,
+    /// Smaller patches, shorter passes and a smaller jet where a point's wide span holds two sheets; `None`:
+    /// the knots' alone.
+    pub thin_walls: Option<ThinWalls>,
     /// Leave a cloud undenoised when at least this share of its points reads noise-free (a key below
     /// [`NOISE_FREE_KEY`](crate::NOISE_FREE_KEY); [`Settings::noise_free_check`](crate::Settings::noise_free_check)): on such a cloud what reads as noise is detail that
     /// the sampling resolves too coarsely for a local estimate to tell from noise (ornaments, flutes, the
@@ -77,6 +80,75 @@ impl SparseJet {
             on_key * on_ratio
         }
     }
+}
+
+/// Smaller patches, shorter passes and a smaller jet where a point's wide span holds two sheets a few σ apart
+/// (the faces of a thin wall or of a thin fin): patches and jets that span both faces pull them together onto
+/// the plane between (`docs/MODELS.md`). The wide and far fits behind the noise estimate pass between the faces,
+/// so their residuals split into two groups and the excess kurtosis ([`NoiseEstimate::sheets`]) falls towards
+/// −2, where one noisy surface reads about 0. As it falls from `kurtosis.0` to `kurtosis.1`, a point's patch
+/// scale, step, passes and jet points go linearly from the knots' down to these caps (never up). One noisy
+/// surface reads lower as the noise grows against the fits' span (the nearest points are the ones least far off
+/// it), so above the key `drift.0` both ends of the ramp move by `drift.1` per unit of key.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ThinWalls {
+    /// Excess kurtosis where the caps start to apply and where they apply whole (decreasing), up to the key
+    /// `drift.0`.
+    pub kurtosis: (f64, f64),
+    /// The key (σ̂ / r) from which the ramp moves, and how far it moves per unit of key (negative: lower).
+    pub drift: (f64, f64),
+    /// Largest patch scale (fraction of r).
+    pub scale: f64,
+    /// Largest step.
+    pub step: f64,
+    /// Most passes.
+    pub passes: f64,
+    /// Most points of the jet.
+    pub jet_points: f64,
+}
+
+impl ThinWalls {
+    /// The share (0–1) of the caps a point whose sheets reading is `sheets` and key `key` gets (0 where it has
+    /// neither).
+    pub fn share(&self, sheets: f64, key: f64) -> f64 {
+        let shift = self.drift.1 * (key - self.drift.0).max(0.0);
+        let (a, b) = (self.kurtosis.0 + shift, self.kurtosis.1 + shift);
+        let t = ((sheets - a) / (b - a)).clamp(0.0, 1.0);
+        if t.is_nan() {
+            0.0
+        } else {
+            t
+        }
+    }
+}
+
+/// The calibrated [`ThinWalls`], set on the training-side CAD meshes (`docs/bench/cad/`, 50k points, r 0.05,
+/// `bench passes`): there the smooth parts (`crank`, `block`, `abc_00000003`, `abc_00000008`) read a median
+/// −0.34 to −0.50 at keys 0.045–0.062 and −0.56 to −0.62 at 0.073–0.080, the thin-walled `abc_00000009` −1.23
+/// at 0.5 % noise and −0.81 at 1 % (key 0.074); the ramp starts where the smooth parts read. The caps are the
+/// fixed setting that does best on `abc_00000009` (1–2 passes of step 1 in 0.4 r patches, a 32-point jet).
+pub const THIN_WALLS: ThinWalls = ThinWalls {
+    kurtosis: (-0.45, -0.75),
+    drift: (0.045, -4.3),
+    scale: 0.4,
+    step: 1.0,
+    passes: 2.0,
+    jet_points: 32.0,
+};
+
+/// What a [`PassSchedule`] gives one point ([`PassSchedule::plan`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointPlan {
+    /// Passes (a fractional count ends with a partial pass).
+    pub passes: f64,
+    /// Multiple of the displacement each pass applies.
+    pub step: f64,
+    /// Patch scale, a fraction of r.
+    pub scale: f64,
+    /// Weight of the local jet in the final position.
+    pub jet: f64,
+    /// Points of that jet.
+    pub jet_points: usize,
 }
 
 /// One point of a [`PassSchedule`].
@@ -152,6 +224,7 @@ impl PassSchedule {
             knots,
             density: Vec::new(),
             sparse_jet: None,
+            thin_walls: None,
             noise_free: None,
         }
     }
@@ -195,8 +268,33 @@ impl PassSchedule {
                 (0.1515, 0.0823),
             ],
             sparse_jet: Some(SPARSE_JET),
+            thin_walls: Some(THIN_WALLS),
             noise_free: Some(NOISE_FREE_SHARE),
         }
+    }
+
+    /// Everything this schedule gives a point with noise estimates `e` at radius `r`: the knots at its key
+    /// ([`key`](Self::key)), the sparse jet, and the caps on thin walls.
+    pub fn plan(&self, e: NoiseEstimate, r: f64) -> PointPlan {
+        let key = self.key(e, r);
+        let (jet, jet_points) = self.jet_with_key(e, key, r);
+        let (passes, step) = self.at(key);
+        let mut plan = PointPlan {
+            passes,
+            step,
+            scale: self.scale_at(key),
+            jet,
+            jet_points,
+        };
+        if let Some(thin) = &self.thin_walls {
+            let t = thin.share(e.sheets, key);
+            let cap = |v: f64, to: f64| v - t * (v - to).max(0.0);
+            plan.passes = cap(plan.passes, thin.passes);
+            plan.step = cap(plan.step, thin.step);
+            plan.scale = cap(plan.scale, thin.scale);
+            plan.jet_points = cap(plan.jet_points as f64, thin.jet_points).round().max(10.0) as usize;
+        }
+        plan
     }
 
     /// The weight of the local jet in the final position of a point with noise estimates `e` at radius `r`, and
@@ -270,13 +368,15 @@ impl PassSchedule {
         self.interpolate(noise, |k| k.scale).clamp(f64::MIN_POSITIVE, 1.0)
     }
 
-    /// The patch radii (fractions of the run's radius) the knots name, increasing, without repeats: every
-    /// point's [`scale_at`](Self::scale_at) lies between two neighbours of this list.
+    /// The patch radii (fractions of the run's radius) the knots and the thin-wall cap name, increasing, without
+    /// repeats: every point's scale ([`plan`](Self::plan)) lies between two neighbours of this list.
     pub fn scales(&self) -> Vec<f64> {
         let mut v: Vec<f64> = self
             .knots
             .iter()
-            .map(|k| k.scale.clamp(f64::MIN_POSITIVE, 1.0))
+            .map(|k| k.scale)
+            .chain(self.thin_walls.map(|t| t.scale))
+            .map(|scale| scale.clamp(f64::MIN_POSITIVE, 1.0))
             .collect();
         if v.is_empty() {
             v.push(1.0);

@@ -152,6 +152,13 @@ impl Settings {
         }
     }
 
+    /// The knots' patches, passes and jets everywhere: no caps on thin walls ([`ThinWalls`](crate::ThinWalls)).
+    pub fn drop_thin_walls(&mut self) {
+        if let Some(schedule) = &mut self.schedule {
+            schedule.thin_walls = None;
+        }
+    }
+
     /// Cuts the denoiser's patches at `scale` (in (0, 1]) times the radius at every noise level, keeping the
     /// passes and steps (fixed passes become a constant schedule).
     pub fn set_denoise_scale(&mut self, scale: f64) {

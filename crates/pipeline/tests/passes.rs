@@ -5,7 +5,7 @@
 use pointclean_model::{Config, Head, Stage};
 use pointclean_pipeline::{
     clean_cloud, noise_estimate, outlier_scores_at, Knot, Network, Networks, NoiseEstimate, PassSchedule, Settings,
-    SparseJet, CENTRE_WEIGHT,
+    SparseJet, CENTRE_WEIGHT, THIN_WALLS,
 };
 use pointclean_spatial::SplitMix64;
 
@@ -89,7 +89,11 @@ fn the_density_correction_lowers_the_key_to_the_wide_estimate_and_never_raises_i
         density: vec![(0.0, 0.0), (0.1, 0.05), (0.2, 0.07)],
         ..PassSchedule::from_knots(vec![Knot::new(0.0, 1.0, 1.0, 1.0)])
     };
-    let e = |narrow: f64, wide: f64| NoiseEstimate { narrow, wide };
+    let e = |narrow: f64, wide: f64| NoiseEstimate {
+        narrow,
+        wide,
+        sheets: f64::NAN,
+    };
     let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
     // Wide 0.15 r maps to 0.06 r: below the narrow 0.08 r (a sparse cloud), the key.
     assert!(close(s.key(e(0.8, 1.5), 10.0), 0.06), "{}", s.key(e(0.8, 1.5), 10.0));
@@ -135,6 +139,7 @@ fn the_sparse_jet_raises_the_jet_only_where_the_knots_blend_it_in() {
     let e = |key: f64| NoiseEstimate {
         narrow: key * r,
         wide: f64::NAN,
+        sheets: f64::NAN,
     };
     for key in [0.01, 0.025, 0.045, 0.065, 0.09] {
         assert_eq!(s.jet_for(e(key), r), s.jet_at(key), "dense, key {key}");
@@ -149,6 +154,7 @@ fn the_sparse_jet_raises_the_jet_only_where_the_knots_blend_it_in() {
             NoiseEstimate {
                 narrow: 1.2 * key * r,
                 wide: r,
+                sheets: f64::NAN,
             },
             r,
         )
@@ -171,6 +177,7 @@ fn the_sparse_jet_raises_the_jet_only_where_the_knots_blend_it_in() {
     let at_045 = NoiseEstimate {
         narrow: 1.2 * 0.045 * r,
         wide: r,
+        sheets: f64::NAN,
     };
     let heavy = PassSchedule {
         knots: vec![knot(0.0, 3.0, 1.0, 0.4).with_jet(0.8, 32.0)],
@@ -188,6 +195,83 @@ fn the_sparse_jet_raises_the_jet_only_where_the_knots_blend_it_in() {
     let mut settings = Settings::new(1.0);
     settings.drop_jet();
     assert_eq!(settings.schedule.unwrap().sparse_jet, None, "--no-jet drops it too");
+}
+
+#[test]
+fn the_faces_of_a_thin_wall_read_as_two_sheets_and_one_noisy_plane_does_not() {
+    let sigma = 0.3;
+    let one = plane(sigma, 5);
+    // A wall 4σ thick, both faces sampled (the second grid offset by half a spacing).
+    let mut wall = plane(sigma, 6);
+    wall.extend(
+        plane(sigma, 7)
+            .into_iter()
+            .map(|p| [p[0] + 0.5, p[1] + 0.5, p[2] + 4.0 * sigma]),
+    );
+    let sheets = |xyz: &[[f64; 3]]| median(noise_estimate(xyz, RADIUS, 2).iter().map(|e| e.sheets).collect());
+    let (s1, s2) = (sheets(&one), sheets(&wall));
+    assert!(s1 > THIN_WALLS.kurtosis.0, "one plane: {s1}");
+    assert!(s2 < THIN_WALLS.kurtosis.1, "two faces: {s2}");
+}
+
+#[test]
+fn thin_walls_cap_the_patch_scale_step_passes_and_jet_and_nothing_else() {
+    let s = PassSchedule::calibrated();
+    let without = PassSchedule {
+        thin_walls: None,
+        ..s.clone()
+    };
+    let r = 10.0;
+    // Heavy noise: the knots give 4 long passes in large patches and a jet of 100 points.
+    let at = |sheets: f64| NoiseEstimate {
+        narrow: 0.065 * r,
+        wide: f64::NAN,
+        sheets,
+    };
+    let knots = without.plan(at(-1.5), r);
+    assert!(knots.passes > 3.0 && knots.step > 1.5 && knots.scale > 0.5 && knots.jet_points > 90);
+    for sheets in [0.0, THIN_WALLS.kurtosis.0, f64::NAN] {
+        assert_eq!(s.plan(at(sheets), r), knots, "one sheet ({sheets}): the knots'");
+    }
+    let two = s.plan(at(THIN_WALLS.kurtosis.1 - 0.5), r);
+    assert_eq!(
+        (two.passes, two.step, two.scale, two.jet_points as f64, two.jet),
+        (
+            THIN_WALLS.passes,
+            THIN_WALLS.step,
+            THIN_WALLS.scale,
+            THIN_WALLS.jet_points,
+            knots.jet
+        )
+    );
+    // Halfway down the ramp, which has moved down with the key (0.065), halfway to the caps.
+    let shift = THIN_WALLS.drift.1 * (0.065 - THIN_WALLS.drift.0);
+    let half = s.plan(at(0.5 * (THIN_WALLS.kurtosis.0 + THIN_WALLS.kurtosis.1) + shift), r);
+    assert!(
+        (half.scale - 0.5 * (knots.scale + THIN_WALLS.scale)).abs() < 1e-9,
+        "{half:?}"
+    );
+    assert!(s.scales().contains(&THIN_WALLS.scale));
+    // One reading gets less of the caps at a heavier key, and where the ramp has moved past it none.
+    let mid = 0.5 * (THIN_WALLS.kurtosis.0 + THIN_WALLS.kurtosis.1);
+    let light_key = THIN_WALLS.drift.0;
+    assert!((THIN_WALLS.share(mid, light_key) - 0.5).abs() < 1e-12);
+    assert!(THIN_WALLS.share(mid, light_key + 0.02) < 0.5);
+    let past = light_key + (mid - THIN_WALLS.kurtosis.0) / THIN_WALLS.drift.1;
+    assert_eq!(THIN_WALLS.share(mid, past + 1e-3), 0.0);
+    let heavy = NoiseEstimate {
+        narrow: (past + 1e-3) * r,
+        ..at(mid)
+    };
+    assert_eq!(s.plan(heavy, r), without.plan(heavy, r));
+    // Light noise: its patches already under the cap keep their scale.
+    let light = NoiseEstimate {
+        narrow: 0.03 * r,
+        ..at(-1.5)
+    };
+    let (capped, knots) = (s.plan(light, r), without.plan(light, r));
+    assert_eq!(capped.scale, knots.scale);
+    assert_eq!((knots.passes, capped.passes), (3.0, THIN_WALLS.passes));
 }
 
 #[test]

@@ -246,6 +246,63 @@ fn write_sphere(path: &Path, n: usize) {
     std::fs::write(path, s).unwrap();
 }
 
+/// A thin wall: two faces of `n` points each over the unit square at z = ±0.018 (4σ apart), Gaussian noise of σ
+/// 0.009 along z; the first `n` points are the upper face.
+fn write_thin_wall(path: &Path, n: usize) {
+    let mut r = synthetic::Rng::new(5);
+    let mut gauss = move || {
+        let (u, v) = (r.uniform().max(1e-300), r.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let mut square = synthetic::Rng::new(6);
+    let mut s = String::new();
+    for face in [1.0, -1.0] {
+        for _ in 0..n {
+            let (x, y) = (square.uniform(), square.uniform());
+            s += &format!("{x} {y} {}\n", face * 0.018 + 0.009 * gauss());
+        }
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+/// The mean z of a written cloud's first half less that of its second: a thin wall's thickness.
+fn wall_thickness(path: &Path) -> f64 {
+    let z: Vec<f64> = std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| l.split_whitespace().nth(2).unwrap().parse().unwrap())
+        .collect();
+    let half = z.len() / 2;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    mean(&z[..half]) - mean(&z[half..])
+}
+
+#[test]
+fn the_faces_of_a_thin_wall_stay_apart_and_without_the_caps_they_merge() {
+    let tmp = tempfile::tempdir().unwrap();
+    let wall = tmp.path().join("wall.xyz");
+    write_thin_wall(&wall, 3000);
+    let input = wall_thickness(&wall);
+    let thickness = |flags: &[&str]| {
+        let out = tmp.path().join("out.xyz");
+        let mut args = vec![
+            "clean",
+            wall.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--threads",
+            "1",
+        ];
+        args.extend(flags);
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        wall_thickness(&out)
+    };
+    let (capped, merged) = (thickness(&[]), thickness(&["--no-thin-walls"]));
+    assert!(capped > 0.35 * input, "with the caps: {capped} of {input}");
+    assert!(merged < 0.2 * input, "without: {merged} of {input}");
+}
+
 /// `pointclean eval --reference R --input I [--labels L --predicted P] [--json]`.
 fn eval(reference: &Path, input: &Path, outliers: Option<(&Path, &Path)>, json: bool) -> Output {
     let mut args = vec![
@@ -601,9 +658,10 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
     );
     assert!(rows[10].contains(",1,2,0.5,"), "the smaller patches: {}", rows[10]);
     assert_ne!(chamfer(rows[10]), chamfer(rows[8]), "they move points otherwise");
-    // A candidate schedule given as knots runs in the `auto` column: one knot is a constant schedule.
+    // A candidate schedule given as knots runs in the `auto` column: one knot without the thin-wall caps (kept
+    // with `--knots`; this sparse sphere reads partly as two sheets) is a constant schedule.
     let knots = tmp.path().join("knots.csv");
-    let o = bench_passes(&["--passes", "0", "--knots", "0:1:2:0.5"], &knots);
+    let o = bench_passes(&["--passes", "0", "--no-thin-walls", "--knots", "0:1:2:0.5"], &knots);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&knots).unwrap();
     let auto = text.lines().last().unwrap();
@@ -611,7 +669,8 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
     assert_eq!(chamfer(auto), chamfer(rows[10]), "one knot = the fixed 1 × 2 at 0.5 r");
     // A fifth number is the jet's weight: 0 is the network alone, a half of the jet moves points otherwise.
     for (jet, same) in [("0", true), ("0.5", false)] {
-        let o = bench_passes(&["--passes", "0", "--knots", &format!("0:1:2:0.5:{jet}")], &knots);
+        let knot = format!("0:1:2:0.5:{jet}");
+        let o = bench_passes(&["--passes", "0", "--no-thin-walls", "--knots", &knot], &knots);
         assert!(o.status.success(), "{}", stderr(&o));
         let text = std::fs::read_to_string(&knots).unwrap();
         let auto = chamfer(text.lines().last().unwrap());
@@ -704,6 +763,34 @@ fn bench_passes_measures_each_count_and_refuses_test_shapes() {
         assert_one_line_error(
             &bench_passes(&["--passes", "0", "--sparse-jet", bad], &jets),
             "--sparse-jet",
+        );
+    }
+    // `--thin-walls`: the calibrated caps written out are the default; caps at the knots' largest values
+    // change nothing, so they are `--no-thin-walls`.
+    let t = pointclean_pipeline::THIN_WALLS;
+    let walls = |scale: f64, step: f64, passes: f64, points: f64| {
+        let (k, d) = (t.kurtosis, t.drift);
+        format!("{}:{}:{}:{}:{scale}:{step}:{passes}:{points}", k.0, k.1, d.0, d.1)
+    };
+    let (scale, step, passes, points) = (t.scale, t.step, t.passes, t.jet_points);
+    assert_eq!(
+        auto_of(&["--thin-walls", &walls(scale, step, passes, points)]),
+        calibrated
+    );
+    assert_eq!(
+        auto_of(&["--thin-walls", &walls(1.0, 2.5, 4.0, 128.0)]),
+        auto_of(&["--no-thin-walls"])
+    );
+    for bad in [
+        "-0.75:-0.45:0.045:-4.3:0.4:1:2:32",
+        "-0.45:-0.75:-0.045:-4.3:0.4:1:2:32",
+        "-0.45:-0.75:0.045:-4.3:1.5:1:2:32",
+        "-0.45:-0.75:0.045:-4.3:0.4:1:2:500",
+        "-0.45:-0.75:0.045:-4.3:0.4:1:2",
+    ] {
+        assert_one_line_error(
+            &bench_passes(&["--passes", "0", "--thin-walls", bad], &jets),
+            "--thin-walls",
         );
     }
     let dragon = tmp.path().join("dragon100k.xyz");

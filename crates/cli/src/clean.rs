@@ -161,6 +161,10 @@ pub struct CleanFlags {
     /// Denoiser: final positions from the network alone, without the local jet blended in at light noise.
     #[arg(long)]
     pub no_jet: bool,
+    /// Denoiser: no caps on thin walls (smaller patches, fewer passes and a smaller jet where a point's wide
+    /// neighbourhood reads as two sheets, `docs/MODELS.md`).
+    #[arg(long)]
+    pub no_thin_walls: bool,
     /// Pass points already classified as noise (class 7 or 18) through untouched and unseen by the networks.
     #[arg(long)]
     pub skip_noise: bool,
@@ -319,6 +323,9 @@ pub fn build(args: &CleanFlags, scratch: Option<PathBuf>, cancel: pointclean_pip
     }
     if args.no_jet {
         settings.drop_jet();
+    }
+    if args.no_thin_walls {
+        settings.drop_thin_walls();
     }
     let options = CleanOptions {
         outliers: args.outliers.map(|o| match o {

@@ -9,6 +9,7 @@ use pointclean_eval::{metrics, plot, quality};
 use pointclean_io::{
     Attributes, Dimension, Format, Mesh, MeshFormat, PointChunk, ScalarType, Schema, SinkOptions, SourceInfo,
 };
+use pointclean_spatial::RadiusPolicy;
 use serde::Serialize;
 
 pub struct CorruptOptions {
@@ -336,6 +337,11 @@ pub struct BenchOptions {
     /// Add the baseline rows of an earlier run's quality.csv (same protocol; checked on the input rows).
     #[arg(long)]
     pub baselines_from: Option<PathBuf>,
+    /// Our networks' patch radius: a fraction of the shapes' unit diagonal as `N%` (default: the paper's
+    /// protocol, at the training density of the 100k-point shapes), or `auto` (as `clean`: the ball of
+    /// 5 × 128 points on each noisy cloud).
+    #[arg(long, default_value = "5%")]
+    pub radius: String,
     /// Denoising passes of our networks: `auto` or a count for every point.
     #[arg(long, default_value = "auto")]
     pub iterations: String,
@@ -368,6 +374,9 @@ pub struct BenchOptions {
     /// Our denoiser without the local jet blended in at light noise (as `clean --no-jet`).
     #[arg(long)]
     pub no_jet: bool,
+    /// Our denoiser without the caps on thin walls (as `clean --no-thin-walls`).
+    #[arg(long)]
+    pub no_thin_walls: bool,
 }
 
 /// A noise level, a fraction of the diagonal in [0, 0.5].
@@ -380,14 +389,33 @@ fn parse_level(v: &str) -> std::result::Result<f64, String> {
     }
 }
 
-/// Our networks as a quality-bench method: the paper's protocol puts every shape at unit diagonal, so the patch
-/// radius is 0.05, as in training.
+/// Our networks as a quality-bench method, at a fixed fraction of the (unit) diagonal (the paper's protocol: 5 %,
+/// the training density on the 100k-point shapes) or at the patch radius `clean` picks (`--radius auto`: the
+/// ball of 5 × 128 points, read on the cloud the method is given).
 struct Ours {
     name: String,
     outliers: pointclean_pipeline::Network,
     /// `None` in a spot check (outliers only).
     denoise: Option<pointclean_pipeline::Network>,
     settings: pointclean_pipeline::Settings,
+    radius: RadiusPolicy,
+}
+
+impl Ours {
+    /// The settings at the radius for `points`.
+    fn settings_for(&self, points: &[[f64; 3]]) -> Result<pointclean_pipeline::Settings, String> {
+        let ball = pointclean_pipeline::run::AUTO_BALL_PATCHES * self.outliers.config().points;
+        let diagonal = pointclean_spatial::Bounds::of(points.iter().copied()).map_or(0.0, |b| b.diagonal());
+        let choice = self
+            .radius
+            .resolve(diagonal, points, 1.0, ball, self.settings.seed)
+            .filter(|c| c.radius > 0.0 && c.radius.is_finite())
+            .ok_or_else(|| format!("no patch radius for {} points (a ball holds {ball})", points.len()))?;
+        Ok(pointclean_pipeline::Settings {
+            radius: choice.radius,
+            ..self.settings.clone()
+        })
+    }
 }
 
 impl quality::Cleaner for Ours {
@@ -403,8 +431,8 @@ impl quality::Cleaner for Ours {
             outliers: None,
             denoise: Some(denoise),
         };
-        let (cleaned, _) =
-            pointclean_pipeline::clean_cloud(points, &nets, &self.settings).map_err(|e| e.to_string())?;
+        let settings = self.settings_for(points)?;
+        let (cleaned, _) = pointclean_pipeline::clean_cloud(points, &nets, &settings).map_err(|e| e.to_string())?;
         Ok(cleaned.xyz)
     }
 
@@ -413,15 +441,15 @@ impl quality::Cleaner for Ours {
             outliers: Some(&self.outliers),
             denoise: None,
         };
-        let (cleaned, _) =
-            pointclean_pipeline::clean_cloud(points, &nets, &self.settings).map_err(|e| e.to_string())?;
+        let settings = self.settings_for(points)?;
+        let (cleaned, _) = pointclean_pipeline::clean_cloud(points, &nets, &settings).map_err(|e| e.to_string())?;
         Ok(cleaned.outlier)
     }
 
     fn outliers_at(&self, points: &[[f64; 3]], which: &[usize]) -> Result<Vec<bool>, String> {
         // The geometric tests are cheap: run on the whole cloud. A whole run tests only the points its network
         // kept, verdicts a spot check does not have away from its spot points, so this may flag a few fewer.
-        let s = &self.settings;
+        let s = &self.settings_for(points)?;
         let isolated = s
             .isolation
             .map(|f| pointclean_pipeline::isolated_points(points, s.radius, f, s.threads));
@@ -466,20 +494,27 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
         if o.no_jet {
             settings.drop_jet();
         }
+        if o.no_thin_walls {
+            settings.drop_thin_walls();
+        }
+        let radius = crate::clean::parse_radius(&o.radius)?;
         let default = o.model == "default"
+            && radius == RadiusPolicy::Relative(0.05)
             && o.iterations == "auto"
             && o.coverage == pointclean_pipeline::COVERAGE
             && o.centre_weight == pointclean_pipeline::CENTRE_WEIGHT
             && o.tests.is_default()
             && o.noise_free.is_none()
-            && !o.no_jet;
+            && !o.no_jet
+            && !o.no_thin_walls;
         Some(Ours {
             name: if default {
                 "pointcleannet".into()
             } else {
                 format!(
-                    "pointcleannet ({}, {} it, coverage {}, centre weight {}, isolation {}, off-surface {}, spacing {}{}{})",
+                    "pointcleannet ({}, radius {}, {} it, coverage {}, centre weight {}, isolation {}, off-surface {}, spacing {}{}{}{})",
                     o.model,
+                    o.radius,
                     o.iterations,
                     o.coverage,
                     o.centre_weight,
@@ -491,7 +526,8 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
                     o.noise_free
                         .as_ref()
                         .map_or(String::new(), |v| format!(", noise-free {v}")),
-                    if o.no_jet { ", no jet" } else { "" }
+                    if o.no_jet { ", no jet" } else { "" },
+                    if o.no_thin_walls { ", no thin walls" } else { "" }
                 )
             },
             outliers: pointclean_pipeline::models::network(&o.model, pointclean_model::Stage::Outliers)?,
@@ -503,6 +539,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
                 )?),
             },
             settings,
+            radius,
         })
     };
     let cleaners: Vec<&dyn quality::Cleaner> = ours.iter().map(|c| c as &dyn quality::Cleaner).collect();

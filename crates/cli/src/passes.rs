@@ -18,7 +18,7 @@ use pointclean_eval::metrics::cloud_distances;
 use pointclean_eval::quality::load_shape;
 use pointclean_model::Stage;
 use pointclean_pipeline::{
-    clean_cloud, models, noise_estimate, Knot, Networks, NoiseEstimate, PassSchedule, Settings, SparseJet,
+    clean_cloud, models, noise_estimate, Knot, Networks, NoiseEstimate, PassSchedule, Settings, SparseJet, ThinWalls,
     JET_NEIGHBOURS,
 };
 
@@ -66,6 +66,16 @@ pub struct PassesOptions {
     /// `points` points. Kept with `--knots`.
     #[arg(long)]
     pub sparse_jet: Option<String>,
+    /// The `auto` column without the caps on thin walls (the knots' patches, passes and jets everywhere).
+    #[arg(long, conflicts_with = "thin_walls")]
+    pub no_thin_walls: bool,
+    /// The `auto` column's caps on thin walls, as `kurtosis0:kurtosis1:key:drift:scale:step:passes:points`
+    /// (default: the calibrated one, `pointclean_pipeline::THIN_WALLS`): none above a sheets reading (excess
+    /// kurtosis of the wide and far fits' residuals) of `kurtosis0`, whole from `kurtosis1` down, both moved by
+    /// `drift` per unit of key above the key `key`, capping the patch scale, step, passes and jet points. Kept
+    /// with `--knots`.
+    #[arg(long, allow_hyphen_values = true)]
+    pub thin_walls: Option<String>,
     /// Denoiser: `default` (embedded) or a model directory, or a `.json` network file.
     #[arg(long, default_value = "default")]
     pub model: String,
@@ -132,6 +142,37 @@ fn parse_sparse_jet(v: &str) -> Result<SparseJet> {
     })
 }
 
+/// The `--thin-walls` value: `kurtosis0:kurtosis1:key:drift:scale:step:passes:points`.
+fn parse_thin_walls(v: &str) -> Result<ThinWalls> {
+    let form = "kurtosis0:kurtosis1:key:drift:scale:step:passes:points";
+    let n = numbers(v).ok_or_else(|| anyhow::anyhow!("--thin-walls {v}: expected {form}, eight numbers"))?;
+    match n[..] {
+        [k0, k1, key, drift, scale, step, passes, points]
+            if n.iter().all(|x| x.is_finite())
+                && k0 > k1
+                && key >= 0.0
+                && scale > 0.0
+                && scale <= 1.0
+                && step > 0.0
+                && passes >= 0.0
+                && (10.0..=128.0).contains(&points) =>
+        {
+            Ok(ThinWalls {
+                kurtosis: (k0, k1),
+                drift: (key, drift),
+                scale,
+                step,
+                passes,
+                jet_points: points,
+            })
+        }
+        _ => bail!(
+            "--thin-walls {v}: expected {form} with kurtosis0 > kurtosis1, key ≥ 0, 0 < scale ≤ 1, \
+             step > 0, passes ≥ 0, points 10–128"
+        ),
+    }
+}
+
 /// One `--knots` value: `σ̂/r:passes:step:scale[:jet[:points]]`.
 fn parse_knot(v: &str) -> Result<Knot> {
     let f = numbers(v).ok_or_else(|| {
@@ -184,6 +225,12 @@ pub fn run(o: &PassesOptions) -> Result<()> {
     if let Some(v) = &o.sparse_jet {
         schedule.sparse_jet = Some(parse_sparse_jet(v)?);
     }
+    if o.no_thin_walls {
+        schedule.thin_walls = None;
+    }
+    if let Some(v) = &o.thin_walls {
+        schedule.thin_walls = Some(parse_thin_walls(v)?);
+    }
     if !o.density.is_empty() {
         schedule.density = o.density.iter().map(|v| parse_density(v)).collect::<Result<_>>()?;
         if schedule.density.len() < 2 || schedule.density.windows(2).any(|w| w[1].0 <= w[0].0) {
@@ -221,7 +268,8 @@ pub fn run(o: &PassesOptions) -> Result<()> {
         .filter(|&(p, s, c)| p > 0.0 || (s == o.steps[0] && c == o.scales[0]))
         .collect();
     let mut csv = String::from(
-        "shape,level,noise_median,noise_p99,narrow_median,wide_median,passes,step,scale,mean_passes,chamfer\n",
+        "shape,level,noise_median,noise_p99,narrow_median,wide_median,sheets_median,thin_share,passes,step,scale,\
+         mean_passes,chamfer\n",
     );
     let heads: Vec<String> = grid
         .iter()
@@ -234,10 +282,11 @@ pub fn run(o: &PassesOptions) -> Result<()> {
         })
         .collect();
     println!(
-        "| shape | level % | median (99th pct) σ̂/r | 16-point σ̂/r | wide σ̂/r | input | {} | auto (mean passes) |",
+        "| shape | level % | median (99th pct) σ̂/r | 16-point σ̂/r | wide σ̂/r | sheets (thin share) | input | {} | auto \
+         (mean passes) |",
         heads.join(" | ")
     );
-    println!("|---|---:|---:|---:|---:|---:|{}---:|", "---:|".repeat(grid.len()));
+    println!("|---|---:|---:|---:|---:|---:|---:|{}---:|", "---:|".repeat(grid.len()));
     for (si, path) in o.shapes.iter().enumerate() {
         let clean = load_shape(path, o.max_points).with_context(|| format!("{}", path.display()))?;
         let mut name = path
@@ -269,9 +318,18 @@ pub fn run(o: &PassesOptions) -> Result<()> {
             let (median, p99) = (quantile(&est, 0.5), quantile(&est, 0.99));
             let narrow = quantile(&sorted(&|e| e.narrow / o.radius), 0.5);
             let wide = quantile(&sorted(&|e| e.wide / o.radius), 0.5);
+            let sheets = quantile(&sorted(&|e| e.sheets), 0.5);
+            // The mean share of the thin-wall caps the `auto` column's points get.
+            let thin = schedule.thin_walls.map_or(0.0, |t| {
+                estimates
+                    .iter()
+                    .map(|e| t.share(e.sheets, schedule.key(*e, o.radius)))
+                    .sum::<f64>()
+                    / estimates.len().max(1) as f64
+            });
             let chamfer = |xyz: &[[f64; 3]]| cloud_distances(xyz, &clean, None, o.threads).chamfer * 1e4;
             let mut line = format!(
-                "| {name} | {} | {median:.4} ({p99:.4}) | {narrow:.4} | {wide:.4} | {:.4} |",
+                "| {name} | {} | {median:.4} ({p99:.4}) | {narrow:.4} | {wide:.4} | {sheets:.2} ({thin:.2}) | {:.4} |",
                 level * 100.0,
                 chamfer(&noisy)
             );
@@ -281,7 +339,7 @@ pub fn run(o: &PassesOptions) -> Result<()> {
                 let mean = stats.core_passes / noisy.len().max(1) as f64;
                 writeln!(
                     csv,
-                    "{name},{level},{median},{p99},{narrow},{wide},{label},{step},{scale},{mean},{c}"
+                    "{name},{level},{median},{p99},{narrow},{wide},{sheets},{thin},{label},{step},{scale},{mean},{c}"
                 )
                 .unwrap();
                 if label == "auto" {

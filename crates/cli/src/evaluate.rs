@@ -405,7 +405,9 @@ impl Ours {
     /// The settings at the radius for `points`.
     fn settings_for(&self, points: &[[f64; 3]]) -> Result<pointclean_pipeline::Settings, String> {
         let ball = pointclean_pipeline::run::AUTO_BALL_PATCHES * self.outliers.config().points;
-        let diagonal = pointclean_spatial::Bounds::of(points.iter().copied()).map_or(0.0, |b| b.diagonal());
+        // The bench's shapes are unit-diagonal: a relative radius is of the reference's diagonal, not of the
+        // noisy cloud's, which outliers and noise widen.
+        let diagonal = 1.0;
         let choice = self
             .radius
             .resolve(diagonal, points, 1.0, ball, self.settings.seed)

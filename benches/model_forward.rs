@@ -5,7 +5,7 @@
 use std::time::Instant;
 
 use candle_core::{DType, Device, Tensor};
-use pointclean_model::{fresh, Config, Head, Inference, Stage};
+use pointclean_model::{fresh, gemm_gflops, Config, Head, Inference, Stage};
 
 /// Multiply-adds ×2 of the linear layers for one patch (BatchNorm, ReLU and pooling not counted).
 fn flops_per_patch(c: &Config) -> f64 {
@@ -33,20 +33,6 @@ fn flops_per_patch(c: &Config) -> f64 {
         Head::Dense => (chain(gw + lw, &c.head_widths, 1.0) + (2 * hw * c.outputs()) as f64) * n,
     };
     f
-}
-
-/// FLOPs the [`Inference`] engine does: the dense head's first block computes its pooled half once per patch.
-fn engine_flops_per_patch(c: &Config) -> f64 {
-    let f = flops_per_patch(c);
-    match (c.head, c.head_widths.first()) {
-        (Head::Dense, Some(&c1)) => {
-            let gw = *c.global.last().unwrap();
-            let lw = *c.local.last().unwrap();
-            let halves = if gw + lw == c1 { 1.0 } else { 2.0 };
-            f - (c.points as f64 - 1.0) * 2.0 * (gw * c1) as f64 * halves
-        }
-        _ => f,
-    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -120,9 +106,9 @@ fn main() {
             config.head,
             config.points,
             epps,
-            engine_flops_per_patch(&config) * epps / 1e9,
+            engine.flops_per_patch() * epps / 1e9,
             epps / pps,
-            engine_flops_per_patch(&config) / 1e6
+            engine.flops_per_patch() / 1e6
         );
     }
     // Candidates for the CPU preset: what one pass of a dense denoiser costs per point at the pipeline's 4 patches
@@ -201,55 +187,12 @@ fn main() {
             params,
             pps,
             points_per_s,
-            engine_flops_per_patch(&config) * pps / 1e9
+            engine.flops_per_patch() * pps / 1e9
         );
     }
     // What gemm reaches on the engine's own shapes: groups of 2048 rows, one single-threaded gemm per thread.
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     for (k, n) in [(32usize, 64usize), (64, 128), (128, 128)] {
-        let m = 2048;
-        let a = vec![0.5f32; m * k];
-        let b = vec![0.25f32; k * n];
-        let rate = |reps: usize| {
-            let t = Instant::now();
-            std::thread::scope(|s| {
-                for _ in 0..threads {
-                    s.spawn(|| {
-                        let mut c = vec![0f32; m * n];
-                        for _ in 0..reps {
-                            // SAFETY: a is m×k, b is k×n, c is m×n, all row-major and in bounds.
-                            unsafe {
-                                gemm::gemm(
-                                    m,
-                                    n,
-                                    k,
-                                    c.as_mut_ptr(),
-                                    1,
-                                    n as isize,
-                                    false,
-                                    a.as_ptr(),
-                                    1,
-                                    k as isize,
-                                    b.as_ptr(),
-                                    1,
-                                    n as isize,
-                                    0.0,
-                                    1.0,
-                                    false,
-                                    false,
-                                    false,
-                                    gemm::Parallelism::None,
-                                )
-                            }
-                        }
-                        std::hint::black_box(&c);
-                    });
-                }
-            });
-            2.0 * (m * k * n * reps * threads) as f64 / t.elapsed().as_secs_f64() / 1e9
-        };
-        rate(5);
-        let r = median((0..5).map(|_| rate(50)).collect());
+        let r = gemm_gflops(k, n, threads, 50);
         println!("  gemm [2048×{k}]·[{k}×{n}], {threads} threads × 1: {r:.1} GFLOP/s");
     }
     // What the matmul itself reaches on shapes the networks use.

@@ -1092,6 +1092,44 @@ fn the_off_surface_test_finds_returns_just_above_the_ground_and_follows_its_nois
 }
 
 #[test]
+fn bench_throughput_cleans_given_clouds_and_reads_the_networks_against_gemm() {
+    let tmp = tempfile::tempdir().unwrap();
+    let wall = tmp.path().join("wall.xyz");
+    write_thin_wall(&wall, 1500);
+    let json = tmp.path().join("t.json");
+    let args = ["bench", "throughput", "--presets", "fast", "--threads", "1", "--inputs"];
+    let o = run(&[&args[..], &[wall.to_str().unwrap(), "--json", json.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        table.contains("gemm on the engine's layer shapes, threads 1:"),
+        "{table}"
+    );
+    let rows: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let row = &rows[0];
+    assert_eq!(row["points"], 3000);
+    assert!(row["report"]["denoise_patches"].as_u64().unwrap() > 0, "{row}");
+    let (net, gemm) = (
+        row["network_gflops"][1].as_f64().unwrap(),
+        row["gemm_gflops"].as_f64().unwrap(),
+    );
+    assert!(net > 0.0 && gemm > 0.0, "{net} / {gemm}");
+    assert!(
+        std::fs::read_dir(tmp.path()).unwrap().count() == 2,
+        "the input untouched, nothing else left"
+    );
+    let o = run(&[
+        "bench",
+        "throughput",
+        "--presets",
+        "paper",
+        "--inputs",
+        wall.to_str().unwrap(),
+    ]);
+    assert_one_line_error(&o, "--inputs");
+}
+
+#[test]
 fn bench_quality_runs_the_levels_it_is_given() {
     let tmp = tempfile::tempdir().unwrap();
     let shape = tmp.path().join("ball.xyz");

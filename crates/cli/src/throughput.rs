@@ -5,12 +5,16 @@
 //! cleaned end to end with each preset: by default on the airborne path (a classified tile), with `--airborne
 //! off` as an object scan (outlier network + `--iterations` passes). `fast` is the shipped default model; `paper` is the reference
 //! architecture with untrained weights (speed does not depend on the weights), run on `--paper-points` only.
+//! `--inputs` cleans given clouds instead (e.g. a mesh sampled to 1M points at 1 % noise, every point denoised).
+//!
+//! Beside points/s it prints each network stage's matmul GFLOP/s ([`Network::flops_per_patch`] times its patches
+//! over its seconds) as a share of what gemm reaches on the engine's layer shapes at the same threads.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use pointclean_model::{Config, Head, Stage};
+use pointclean_model::{gemm_gflops, Config, Head, Stage};
 use pointclean_pipeline::{clean_file, models, CleanOptions, Network, Networks, Report, Settings};
 use serde::Serialize;
 
@@ -48,6 +52,10 @@ pub struct ThroughputOptions {
     /// Only write the scans into `--scans`; clean nothing.
     #[arg(long, requires = "scans")]
     pub generate_only: bool,
+    /// Clean these clouds (any format `clean` reads) instead of generated scans, e.g. a shape sampled to 1M points
+    /// at 1 % noise where every point is denoised (`fast` only).
+    #[arg(long, num_args = 1.., conflicts_with_all = ["scans", "generate_only"])]
+    pub inputs: Vec<PathBuf>,
     /// Write the results as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -63,7 +71,35 @@ struct Row {
     seconds: f64,
     points_per_second: f64,
     peak_rss_bytes: Option<u64>,
+    /// The outlier and denoiser stages' matmul GFLOP/s over the machine (their patches' FLOPs over their
+    /// seconds, summed over workers and divided by them); `None` where a stage ran no patch.
+    network_gflops: [Option<f64>; 2],
+    /// The best of [`gemm_gflops`] on the engine's layer shapes at the run's threads: the ceiling.
+    gemm_gflops: f64,
     report: Report,
+}
+
+/// The best GFLOP/s gemm reaches on the engine's layer shapes over `threads` threads.
+fn gemm_ceiling(threads: usize) -> f64 {
+    [(32, 64), (64, 128), (128, 128)]
+        .into_iter()
+        .map(|(k, n)| gemm_gflops(k, n, threads, 50))
+        .fold(0.0, f64::max)
+}
+
+/// A stage's GFLOP/s: `patches` of `flops` each in `seconds` summed over `workers` workers.
+fn stage_gflops(patches: usize, flops: f64, seconds: f64, workers: usize) -> Option<f64> {
+    (patches > 0 && seconds > 0.0).then(|| patches as f64 * flops / (seconds / workers.max(1) as f64) / 1e9)
+}
+
+fn gflops_cell(g: Option<f64>, ceiling: f64) -> String {
+    g.map_or("–".into(), |g| format!("{g:.0} ({:.0} %)", 100.0 * g / ceiling))
+}
+
+/// What a preset cleans: a generated scan of this many points, or a given cloud.
+enum Input {
+    Size(usize),
+    File(PathBuf),
 }
 
 fn untrained(stage: Stage) -> Result<Network> {
@@ -103,19 +139,29 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
         return Ok(());
     }
     let mut rows = Vec::new();
-    println!("| preset | points | seconds | points/s | peak RSS (MiB) | outlier / denoise patches | clean-stage split (patches / outlier net / denoise net / neighbours, worker s) |");
-    println!("|---|---:|---:|---:|---:|---:|---|");
+    let threads = o
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let ceiling = gemm_ceiling(threads);
+    println!("gemm on the engine's layer shapes, threads {threads}: {ceiling:.1} GFLOP/s (the ceiling of the GFLOP/s columns)\n");
+    println!("| preset | points | seconds | points/s | peak RSS (MiB) | outlier / denoise patches | outlier / denoise net GFLOP/s (of gemm) | clean-stage split (patches / outlier net / denoise net / neighbours, worker s) |");
+    println!("|---|---:|---:|---:|---:|---:|---:|---|");
     for preset in &o.presets {
-        let (outliers, denoise, sizes) = match preset.as_str() {
+        let (outliers, denoise, inputs) = match preset.as_str() {
             "fast" => (
                 models::default_network(Stage::Outliers)?,
                 models::default_network(Stage::Denoise)?,
-                o.sizes.clone(),
+                if o.inputs.is_empty() {
+                    o.sizes.iter().map(|&n| Input::Size(n)).collect()
+                } else {
+                    o.inputs.iter().cloned().map(Input::File).collect()
+                },
             ),
+            "paper" if !o.inputs.is_empty() => anyhow::bail!("--inputs: the paper preset runs on generated scans only"),
             "paper" => (
                 untrained(Stage::Outliers)?,
                 untrained(Stage::Denoise)?,
-                vec![o.paper_points],
+                vec![Input::Size(o.paper_points)],
             ),
             p => anyhow::bail!("unknown preset {p} (fast, paper)"),
         };
@@ -123,26 +169,47 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
             outliers: Some(&outliers),
             denoise: Some(&denoise),
         };
-        for n in sizes {
-            eprintln!("pointclean: bench throughput: generating and cleaning {n} points ({preset})");
-            let input = scan(&scans, n)?;
-            let output = dir.path().join(format!("out-{preset}-{n}.las"));
+        for (k, source) in inputs.into_iter().enumerate() {
+            let input = match source {
+                Input::Size(n) => {
+                    eprintln!("pointclean: bench throughput: generating and cleaning {n} points ({preset})");
+                    scan(&scans, n)?
+                }
+                Input::File(path) => {
+                    eprintln!("pointclean: bench throughput: cleaning {} ({preset})", path.display());
+                    path
+                }
+            };
+            let ext = input.extension().and_then(|e| e.to_str()).unwrap_or("las");
+            let output = dir.path().join(format!("out-{preset}-{k}.{ext}"));
             let mut settings = Settings::new(0.0);
             crate::clean::set_iterations(&mut settings, &o.iterations, 1.0)?;
             let options = CleanOptions {
                 settings,
                 memory_limit: o.memory_limit,
                 airborne: o.airborne.mode(),
-                threads: o
-                    .threads
-                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+                threads,
                 ..CleanOptions::default()
             };
             let report = clean_file(&input, &output, &nets, &options, &|_| {})?;
             std::fs::remove_file(&output).ok();
             let s = &report.seconds;
+            let gflops = [
+                stage_gflops(
+                    report.outlier_patches,
+                    outliers.flops_per_patch(),
+                    s.outlier_network,
+                    report.workers,
+                ),
+                stage_gflops(
+                    report.denoise_patches,
+                    denoise.flops_per_patch(),
+                    s.denoise_network,
+                    report.workers,
+                ),
+            ];
             println!(
-                "| {preset} | {} | {:.1} | {:.0} | {} | {} / {} | {:.1} / {:.1} / {:.1} / {:.1} |",
+                "| {preset} | {} | {:.1} | {:.0} | {} | {} / {} | {} / {} | {:.1} / {:.1} / {:.1} / {:.1} |",
                 report.points_in,
                 s.total,
                 report.points_per_second,
@@ -151,6 +218,8 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
                     .map_or("–".into(), |b| format!("{:.0}", b as f64 / (1 << 20) as f64)),
                 report.outlier_patches,
                 report.denoise_patches,
+                gflops_cell(gflops[0], ceiling),
+                gflops_cell(gflops[1], ceiling),
                 s.patches,
                 s.outlier_network,
                 s.denoise_network,
@@ -162,6 +231,8 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
                 seconds: s.total,
                 points_per_second: report.points_per_second,
                 peak_rss_bytes: report.peak_rss_bytes,
+                network_gflops: gflops,
+                gemm_gflops: ceiling,
                 report,
             });
         }

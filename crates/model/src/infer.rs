@@ -34,6 +34,11 @@ impl Dense {
         Ok(Dense { w, b, cin, cout })
     }
 
+    /// Multiply-adds ×2 over `rows` rows.
+    fn flops(&self, rows: usize) -> f64 {
+        2.0 * (self.cin * self.cout * rows) as f64
+    }
+
     /// Columns `from..to` of the input side.
     fn columns(&self, from: usize, to: usize, bias: bool) -> Dense {
         let mut w = Vec::with_capacity(self.cout * (to - from));
@@ -102,6 +107,10 @@ impl Block {
         self.l1.cout
     }
 
+    fn flops(&self, rows: usize) -> f64 {
+        self.l1.flops(rows) + self.l2.flops(rows) + self.shortcut.as_ref().map_or(0.0, |s| s.flops(rows))
+    }
+
     /// `out = block(x)` over `rows` rows; `tmp` is scratch.
     fn forward(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, tmp: &mut Vec<f32>) {
         let c = self.cout();
@@ -138,6 +147,17 @@ struct Stn {
     point: Vec<Block>,
     fc: Vec<Block>,
     out: Dense,
+}
+
+fn blocks_flops(blocks: &[Block], rows: usize) -> f64 {
+    blocks.iter().map(|b| b.flops(rows)).sum()
+}
+
+impl Stn {
+    /// Over one patch of `n` points.
+    fn flops(&self, n: usize) -> f64 {
+        blocks_flops(&self.point, n) + blocks_flops(&self.fc, 1) + self.out.flops(1)
+    }
 }
 
 /// The dense head's first block with its input split into the per-point and the pooled part.
@@ -252,6 +272,40 @@ fn rotation(q: &[f32]) -> [f32; 9] {
     ]
 }
 
+/// What the engine's gemm reaches on one of its layer shapes: `[2048 × k]·[k × n]`, the way [`Inference`] calls
+/// it (one single-threaded gemm per thread, over `threads` threads), in GFLOP/s; median of 5 timings of `reps`
+/// calls per thread. The ceiling a network's GFLOP/s is read against.
+pub fn gemm_gflops(k: usize, n: usize, threads: usize, reps: usize) -> f64 {
+    let rows = 2048;
+    let layer = Dense {
+        w: vec![0.25; k * n],
+        b: vec![0.0; n],
+        cin: k,
+        cout: n,
+    };
+    let x = vec![0.5f32; rows * k];
+    let threads = threads.max(1);
+    let rate = |reps: usize| {
+        let t = std::time::Instant::now();
+        std::thread::scope(|s| {
+            for _ in 0..threads {
+                s.spawn(|| {
+                    let mut out = vec![0f32; rows * n];
+                    for _ in 0..reps {
+                        layer.matmul(&x, k, rows, &mut out, false);
+                    }
+                    std::hint::black_box(&out);
+                });
+            }
+        });
+        layer.flops(rows) * (reps * threads) as f64 / t.elapsed().as_secs_f64() / 1e9
+    };
+    rate(1);
+    let mut v: Vec<f64> = (0..5).map(|_| rate(reps.max(1))).collect();
+    v.sort_by(f64::total_cmp);
+    v[2]
+}
+
 impl Inference {
     /// Folds `net`'s batch norms and copies its weights.
     pub fn new(net: &PcpNet) -> Result<Inference> {
@@ -312,6 +366,24 @@ impl Inference {
             Head::Dense => self.config.points,
             Head::Center => 1,
         }
+    }
+
+    /// The multiply-adds ×2 of the matmuls one patch costs here (what [`Self::predict`] does; bias, ReLU,
+    /// pooling and the rotations not counted): the measure of a GFLOP/s figure beside gemm's.
+    pub fn flops_per_patch(&self) -> f64 {
+        let n = self.config.points;
+        let cl = self.local.last().map_or(3, Block::cout);
+        let transform = |s: &Stn, c: usize| s.flops(n) + 2.0 * (c * c * n) as f64;
+        let mut f = self.qstn.as_ref().map_or(0.0, |q| transform(q, 3));
+        f += blocks_flops(&self.local, n) + self.fstn.as_ref().map_or(0.0, |t| transform(t, cl));
+        f += blocks_flops(&self.global, n);
+        let head_rows = self.rows();
+        if let Some(sb) = &self.split {
+            let pooled = sb.l1_pooled.flops(1) + sb.sc_pooled.as_ref().map_or(0.0, |d| d.flops(1));
+            let local = sb.l1_local.flops(n) + sb.sc_local.as_ref().map_or(0.0, |d| d.flops(n));
+            f += pooled + local + sb.l2.flops(n);
+        }
+        f + blocks_flops(&self.head, head_rows) + self.out.flops(head_rows)
     }
 
     /// Predictions for `count` patches (`[count, N, 3]` f32 in `patches`) over `threads` threads:

@@ -25,7 +25,7 @@ pub mod train;
 mod weights;
 
 pub use error::{Error, Result};
-pub use infer::Inference;
+pub use infer::{gemm_gflops, Inference};
 pub use pcpnet::{
     fresh, init_weights, parameter_count, quaternion_to_rotation, Config, Head, Output, PcpNet, Pooling, Stage,
 };

@@ -93,3 +93,25 @@ fn a_trained_network_with_real_rotations_matches_too() {
     let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
     assert!(worst <= 1e-4, "trained denoiser: differs by {worst}");
 }
+
+#[test]
+fn the_engine_counts_the_multiply_adds_of_its_layers() {
+    // tiny, N = 16: a ResBlock i → o costs 2(i·o + o·o + i·o where i ≠ o) per row. Input transform: point
+    // blocks 3 → 8 → 16 per point, fc 16 → 8 and out 8 → 4 per patch, rotation 2·9 per point; local 3 → 8;
+    // feature transform: 8 → 8 per point, fc 8 → 8, out 8 → 64, the 8 × 8 product per point; global 8 → 16.
+    let trunk = (224 + 1024) * 16 + 640 + 64 + 288 + 224 * 16 + 256 * 16 + 256 + 1024 + 2048 + 1024 * 16;
+    // Dense head: the first block's [local 8 | pooled 16] → 8 split, the pooled halves once per patch, then out
+    // 8 → 3 per point; centre head: 16 → 8 and 8 → 3 once.
+    let dense = 256 + 2048 + 2048 + 256 + 2048 + 768;
+    let centre = 640 + 48;
+    for (head, want) in [(Head::Dense, trunk + dense), (Head::Center, trunk + centre)] {
+        let (net, _vars) = fresh(&Config::tiny(Stage::Denoise, head), 1, &Device::Cpu).unwrap();
+        assert_eq!(Inference::new(&net).unwrap().flops_per_patch(), want as f64, "{head:?}");
+    }
+}
+
+#[test]
+fn gemm_reports_a_finite_positive_rate() {
+    let r = pointclean_model::gemm_gflops(32, 64, 1, 2);
+    assert!(r.is_finite() && r > 0.0, "{r}");
+}

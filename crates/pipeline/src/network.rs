@@ -89,6 +89,11 @@ impl Network {
         }
     }
 
+    /// The matmul FLOPs one patch costs ([`Inference::flops_per_patch`]).
+    pub fn flops_per_patch(&self) -> f64 {
+        self.net.flops_per_patch()
+    }
+
     /// Runs `patches` (`count` patches, `[count, N, 3]` f32) on `threads` threads; returns
     /// `count × rows() × outputs` values.
     pub fn predict(&self, patches: &[f32], count: usize, threads: usize) -> Vec<f32> {

@@ -1155,6 +1155,8 @@ fn bench_quality_runs_the_levels_it_is_given() {
         rows.iter().all(|r| r.starts_with("denoise,ball,0.005,")),
         "only the one denoising level, no outlier sets: {rows:?}"
     );
+    let md = std::fs::read_to_string(out.join("quality.md")).unwrap();
+    assert!(!md.contains("Outliers ("), "no empty outlier tables: {md}");
 }
 
 #[test]

@@ -616,6 +616,9 @@ fn ratio_markdown(s: &mut String, report: &QualityReport, levels: &[f64]) {
 }
 
 fn outlier_markdown(s: &mut String, report: &QualityReport, options: &QualityOptions) {
+    if options.outlier_noise_levels.is_empty() {
+        return;
+    }
     for kind in ["gaussian", "uniform"] {
         s.push_str(&format!(
             "Outliers ({:.0}%, {kind}): mean F1 / F2 over shapes, per added noise level\n\n",

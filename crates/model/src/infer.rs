@@ -114,8 +114,8 @@ impl Block {
     /// `out = block(x)` over `rows` rows; `tmp` is scratch.
     fn forward(&self, x: &[f32], rows: usize, out: &mut Vec<f32>, tmp: &mut Vec<f32>) {
         let c = self.cout();
-        tmp.resize(rows * c, 0.0);
-        out.resize(rows * c, 0.0);
+        room(tmp, rows * c);
+        room(out, rows * c);
         self.l1.matmul(x, self.l1.cin, rows, tmp, false);
         relu_bias(&mut tmp[..rows * c], &self.l1.b);
         match &self.shortcut {
@@ -240,10 +240,19 @@ fn pool(x: &[f32], patches: usize, n: usize, c: usize, pooling: Pooling, out: &m
     }
 }
 
+/// `v` at least `len` long, for a buffer whose first `len` values the caller overwrites: grows it (zero-filled)
+/// but never shrinks it, so a warm buffer is not filled again (the fills were 5 % of a noisy cloud's clean).
+fn room(v: &mut Vec<f32>, len: usize) {
+    if v.len() < len {
+        v.resize(len, 0.0);
+    }
+}
+
 fn run_blocks(blocks: &[Block], x: &[f32], rows: usize, s_a: &mut Vec<f32>, s_b: &mut Vec<f32>, tmp: &mut Vec<f32>) {
     // Result ends in s_a.
-    s_a.clear();
-    s_a.extend_from_slice(&x[..rows * blocks.first().map_or(x.len() / rows.max(1), |b| b.l1.cin)]);
+    let len = rows * blocks.first().map_or(x.len() / rows.max(1), |b| b.l1.cin);
+    room(s_a, len);
+    s_a[..len].copy_from_slice(&x[..len]);
     run_blocks_in_place(blocks, rows, s_a, s_b, tmp);
 }
 
@@ -403,8 +412,8 @@ impl Inference {
             for (k, dst) in out.chunks_mut(g * per).enumerate() {
                 let gi = first + k;
                 let have = (count - gi * g).min(g);
-                input.fill(0.0);
                 input[..have * n * 3].copy_from_slice(&patches[gi * g * n * 3..(gi * g + have) * n * 3]);
+                input[have * n * 3..].fill(0.0);
                 self.group_forward(&input, &mut s, &mut result);
                 dst.copy_from_slice(&result[..have * per]);
             }
@@ -534,9 +543,9 @@ impl Inference {
             (Some(sb), Head::Dense) => {
                 let c = sb.l2.cout;
                 let mut pp = std::mem::take(&mut s.per_patch);
-                pp.resize(g * c, 0.0);
+                room(&mut pp, g * c);
                 sb.l1_pooled.matmul(&pooled, cg, g, &mut pp, false);
-                tmp.resize(rows * c, 0.0);
+                room(&mut tmp, rows * c);
                 sb.l1_local.matmul(&local, cl, rows, &mut tmp, false);
                 for p in 0..g {
                     let add = &pp[p * c..(p + 1) * c];
@@ -546,12 +555,12 @@ impl Inference {
                         }
                     }
                 }
-                b.resize(rows * c, 0.0);
+                room(&mut b, rows * c);
                 let mut ps = std::mem::take(&mut s.per_patch_sc);
                 match (&sb.sc_local, &sb.sc_pooled) {
                     (Some(l), Some(pq)) => {
                         l.matmul(&local, cl, rows, &mut b, false);
-                        ps.resize(g * c, 0.0);
+                        room(&mut ps, g * c);
                         pq.matmul(&pooled, cg, g, &mut ps, false);
                         for p in 0..g {
                             let add = &ps[p * c..(p + 1) * c];

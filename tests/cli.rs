@@ -1108,7 +1108,10 @@ fn bench_throughput_cleans_given_clouds_and_reads_the_networks_against_gemm() {
     let rows: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let row = &rows[0];
     assert_eq!(row["points"], 3000);
-    assert!(row["report"]["denoise_patches"].as_u64().unwrap() > 0, "{row}");
+    let patches = row["report"]["denoise_patches"].as_u64().unwrap();
+    let rows = row["report"]["denoise_rows"].as_u64().unwrap();
+    assert!(patches > 0 && rows > 0 && rows <= patches * 128, "{row}");
+    assert!(table.contains("% filled)"), "{table}");
     let (net, gemm) = (
         row["network_gflops"][1].as_f64().unwrap(),
         row["gemm_gflops"].as_f64().unwrap(),

@@ -92,6 +92,14 @@ fn stage_gflops(patches: usize, flops: f64, seconds: f64, workers: usize) -> Opt
     (patches > 0 && seconds > 0.0).then(|| patches as f64 * flops / (seconds / workers.max(1) as f64) / 1e9)
 }
 
+/// The share of a network's rows that held points (the rest padding), as a suffix.
+fn fill_cell(rows: usize, of: usize) -> String {
+    if of == 0 {
+        return String::new();
+    }
+    format!(" ({:.0} % filled)", 100.0 * rows as f64 / of as f64)
+}
+
 fn gflops_cell(g: Option<f64>, ceiling: f64) -> String {
     g.map_or("–".into(), |g| format!("{g:.0} ({:.0} %)", 100.0 * g / ceiling))
 }
@@ -144,7 +152,7 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let ceiling = gemm_ceiling(threads);
     println!("gemm on the engine's layer shapes, threads {threads}: {ceiling:.1} GFLOP/s (the ceiling of the GFLOP/s columns)\n");
-    println!("| preset | points | seconds | points/s | peak RSS (MiB) | outlier / denoise patches | outlier / denoise net GFLOP/s (of gemm) | clean-stage split (patches / outlier net / denoise net / neighbours, worker s) |");
+    println!("| preset | points | seconds | points/s | peak RSS (MiB) | outlier / denoise patches (denoiser rows holding points) | outlier / denoise net GFLOP/s (of gemm) | clean-stage split (patches / outlier net / denoise net / neighbours, worker s) |");
     println!("|---|---:|---:|---:|---:|---:|---:|---|");
     for preset in &o.presets {
         let (outliers, denoise, inputs) = match preset.as_str() {
@@ -209,7 +217,7 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
                 ),
             ];
             println!(
-                "| {preset} | {} | {:.1} | {:.0} | {} | {} / {} | {} / {} | {:.1} / {:.1} / {:.1} / {:.1} |",
+                "| {preset} | {} | {:.1} | {:.0} | {} | {} / {}{} | {} / {} | {:.1} / {:.1} / {:.1} / {:.1} |",
                 report.points_in,
                 s.total,
                 report.points_per_second,
@@ -218,6 +226,7 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
                     .map_or("–".into(), |b| format!("{:.0}", b as f64 / (1 << 20) as f64)),
                 report.outlier_patches,
                 report.denoise_patches,
+                fill_cell(report.denoise_rows, report.denoise_patches * denoise.config().points),
                 gflops_cell(gflops[0], ceiling),
                 gflops_cell(gflops[1], ceiling),
                 s.patches,

@@ -144,6 +144,10 @@ pub(crate) fn predict(
             } else {
                 stats.denoise_seconds += secs;
                 stats.denoise_patches += kept.len();
+                stats.denoise_rows += batch.members[..kept.len() * np]
+                    .iter()
+                    .filter(|&&m| m != PADDING)
+                    .count();
             }
             for (p, &c) in kept.iter().enumerate() {
                 if rows == 1 || own {

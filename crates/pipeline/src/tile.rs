@@ -46,6 +46,8 @@ pub struct TileStats {
     pub outlier_patches: usize,
     /// Patches through the denoiser (all passes).
     pub denoise_patches: usize,
+    /// Their real (non-padding) rows: what share of the denoiser's work was points.
+    pub denoise_rows: usize,
     /// Seconds cutting patches.
     pub patch_seconds: f64,
     /// Seconds in the outlier network.
@@ -75,6 +77,7 @@ impl TileStats {
         self.core += o.core;
         self.outlier_patches += o.outlier_patches;
         self.denoise_patches += o.denoise_patches;
+        self.denoise_rows += o.denoise_rows;
         self.patch_seconds += o.patch_seconds;
         self.outlier_seconds += o.outlier_seconds;
         self.denoise_seconds += o.denoise_seconds;

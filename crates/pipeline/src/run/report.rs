@@ -88,6 +88,9 @@ pub struct Report {
     pub outlier_patches: usize,
     /// Patches through the denoiser.
     pub denoise_patches: usize,
+    /// Their real (non-padding) rows, of `denoise_patches` × the network's points per patch.
+    #[serde(default)]
+    pub denoise_rows: usize,
     /// Seconds per stage (wall clock), and inside the clean stage the summed worker seconds per step.
     pub seconds: StageSeconds,
     /// Points in per second, end to end.
@@ -116,6 +119,7 @@ impl Report {
             self.tile_size = self.tile_size.max(p.tile_size);
             self.outlier_patches += p.outlier_patches;
             self.denoise_patches += p.denoise_patches;
+            self.denoise_rows += p.denoise_rows;
             let (o, q) = (&mut self.outliers_by, &p.outliers_by);
             o.network += q.network;
             o.isolation += q.isolation;

@@ -265,6 +265,7 @@ fn add_tile_stats(report: &mut Report, total: &TileStats) {
         a.left_by_fit = c.left_by_fit as u64;
     }
     report.denoise_patches = total.denoise_patches;
+    report.denoise_rows = total.denoise_rows;
     report.mean_passes = total.core_passes / total.core.max(1) as f64;
     report.seconds.patches = total.patch_seconds;
     report.seconds.outlier_network = total.outlier_seconds;

@@ -150,8 +150,8 @@ impl Settings {
             sample,
             self,
             Fits {
-                wide: !schedule.density.is_empty(),
                 sheets: false,
+                ..Fits::of(schedule)
             },
         )
         .into_iter()

@@ -115,15 +115,13 @@ pub(crate) fn noise_estimates(
             0
         };
         let (wide, sheets) = if within >= WIDE_NOISE_MIN_POINTS {
-            let jet = Jet::<JET_MAX_POINTS>::fit(list[..within].iter().map(|&m| xyz[m as usize]));
-            let sheets = if fits.sheets { jet.residual_kurtosis() } else { f64::NAN };
-            (jet.residual(), sheets)
+            Jet::<JET_MAX_POINTS>::fit(list[..within].iter().map(|&m| xyz[m as usize])).residual_and_kurtosis()
         } else {
             (f64::NAN, f64::NAN)
         };
         let sheets = match &far {
             Some(far) => sheets.min(far_kurtosis(far, &xyz[j], FAR_SHEETS_RADIUS * s.radius)),
-            None => sheets,
+            None => f64::NAN,
         };
         NoiseEstimate {
             narrow: quadric_residual(near.iter().map(|&m| xyz[m as usize])),

@@ -76,35 +76,33 @@ impl<const N: usize> Jet<N> {
 
     /// RMS residual of the fit with n − 6 degrees of freedom; without a fit, the RMS distance from the plane.
     pub fn residual(&self) -> f64 {
-        if self.coef.is_none() {
-            return self.plane;
-        }
-        let local = &self.local[..self.len];
-        let ssr: f64 = local.iter().map(|p| (p[2] - self.height(p)).powi(2)).sum();
-        (ssr / (local.len() - 6) as f64).sqrt()
+        self.residual_and_kurtosis().0
     }
 
     /// Excess kurtosis of the fit's residuals (`m4 / m2² − 3`): about 0 where the points sample one surface with
     /// Gaussian noise, near −2 where they split between two sheets either side of the fit (a thin wall's two
     /// faces); `NaN` without a fit or without residuals.
     pub fn residual_kurtosis(&self) -> f64 {
+        self.residual_and_kurtosis().1
+    }
+
+    /// [`residual`](Self::residual) and [`residual_kurtosis`](Self::residual_kurtosis) from one walk over the
+    /// residuals.
+    pub fn residual_and_kurtosis(&self) -> (f64, f64) {
         if self.coef.is_none() {
-            return f64::NAN;
+            return (self.plane, f64::NAN);
         }
         let local = &self.local[..self.len];
-        let (mut m2, mut m4) = (0.0, 0.0);
+        let (mut ssr, mut s4) = (0.0, 0.0);
         for p in local {
             let e2 = (p[2] - self.height(p)).powi(2);
-            m2 += e2;
-            m4 += e2 * e2;
+            ssr += e2;
+            s4 += e2 * e2;
         }
         let n = local.len() as f64;
-        let (m2, m4) = (m2 / n, m4 / n);
-        if m2 > 0.0 {
-            m4 / (m2 * m2) - 3.0
-        } else {
-            f64::NAN
-        }
+        let (m2, m4) = (ssr / n, s4 / n);
+        let kurtosis = if m2 > 0.0 { m4 / (m2 * m2) - 3.0 } else { f64::NAN };
+        ((ssr / (n - 6.0)).sqrt(), kurtosis)
     }
 
     /// `p`'s distance from the fitted surface along the normal; `None` without a fit.

@@ -12,7 +12,7 @@ use crate::network::Network;
 use crate::noise::{noise_estimates, Fits};
 use crate::predict::predict;
 use crate::reach::Reach;
-use crate::schedule::{scale_weights, PassSchedule, JET_MAX_POINTS, JET_NEIGHBOURS};
+use crate::schedule::{JET_MAX_POINTS, JET_NEIGHBOURS};
 use crate::settings::Settings;
 use crate::tile::{TileInput, TileStats};
 use crate::Cancel;
@@ -32,26 +32,10 @@ struct Members<'a> {
 struct PerPoint {
     passes: Vec<f64>,
     steps: Vec<f64>,
-    /// The point's patch scale as `(index, weight)` over `scales`: see [`PerPoint::weight`].
-    weights: Vec<(usize, f64)>,
+    /// Radius of the denoiser's patches centred on the point, a fraction of r.
+    scales: Vec<f64>,
     /// Jet weight and points.
     jets: Vec<(f64, usize)>,
-    /// The schedule's distinct patch scales (fractions of r).
-    scales: Vec<f64>,
-}
-
-impl PerPoint {
-    /// Weight of scale index `k` for member `i` (a point between two scales blends both).
-    fn weight(&self, i: usize, k: usize) -> f64 {
-        let (lo, w) = self.weights[i];
-        if k == lo {
-            w
-        } else if k == lo + 1 {
-            1.0 - w
-        } else {
-            0.0
-        }
-    }
 }
 
 /// Denoises the core points among `members` (tile indices of the kept points within the passes' margin) into
@@ -105,13 +89,11 @@ pub(crate) struct Out<'a> {
 /// the radius, no jet).
 fn per_point(m: &Members, s: &Settings, reach: &Reach, fit_margin: f64, margin: f64) -> PerPoint {
     let n = m.index.len();
-    let scales = s.schedule.as_ref().map_or_else(|| vec![1.0], PassSchedule::scales);
     let mut per = PerPoint {
         passes: vec![reach.passes as f64; n],
         steps: vec![1.0; n],
-        weights: vec![(0, 1.0); n],
+        scales: vec![1.0; n],
         jets: vec![(0.0, JET_NEIGHBOURS); n],
-        scales,
     };
     let Some(schedule) = &s.schedule else {
         return per;
@@ -123,7 +105,7 @@ fn per_point(m: &Members, s: &Settings, reach: &Reach, fit_margin: f64, margin: 
         per.jets[j] = (plan.jet, plan.jet_points);
         per.passes[j] = plan.passes.min(reach.passes as f64);
         per.steps[j] = plan.step;
-        per.weights[j] = scale_weights(&per.scales, plan.scale);
+        per.scales[j] = plan.scale;
     }
     per
 }
@@ -151,60 +133,50 @@ fn one_pass(
     if !moving.contains(&true) {
         return Ok(false);
     }
-    // Displacements of the moving points, in file units, each scale's inflated displacement weighted.
+    // The displacements the moving points need: their own and their inflation neighbours'; without a schedule,
+    // everything within r of the points that move.
+    let need: Vec<bool> = if s.schedule.is_some() {
+        let mut need = moving.clone();
+        for i in (0..cur.len()).filter(|&i| moving[i]) {
+            for &j in m.neighbours.of(i) {
+                need[j as usize] = true;
+            }
+        }
+        need
+    } else {
+        m.dist.iter().map(|&d| d <= m_out + r + eps).collect()
+    };
+    // Each displacement from the patches around the point, each cut at its centre's own scale, in radii.
+    let d = predict(
+        net,
+        &m.cloud,
+        cur,
+        &m.dist,
+        &need,
+        Some(&per.scales),
+        m_out + r,
+        pass as u64,
+        s,
+        cancel,
+        stats,
+    )?;
+    let t = Instant::now();
+    // Inflated: minus the mean displacement of the point's neighbours, in file units.
     let mut shift = vec![[0f64; 3]; cur.len()];
-    for (k, &scale) in per.scales.iter().enumerate() {
-        let uses = |i: usize| moving[i] && per.weight(i, k) > 0.0;
-        if !(0..cur.len()).any(uses) {
-            continue;
-        }
-        // The displacements this scale needs: those of its moving points' inflation neighbours (themselves
-        // included); without a schedule, everything within r of the points that move.
-        let need: Vec<bool> = if s.schedule.is_some() {
-            let mut need = vec![false; cur.len()];
-            for i in (0..cur.len()).filter(|&i| uses(i)) {
-                need[i] = true;
-                for &j in m.neighbours.of(i) {
-                    need[j as usize] = true;
-                }
-            }
-            need
-        } else {
-            m.dist.iter().map(|&d| d <= m_out + r + eps).collect()
-        };
-        let at_scale = Settings {
-            radius: r * scale,
-            ..s.clone()
-        };
-        let d = predict(
-            net,
-            &m.cloud,
-            cur,
-            &m.dist,
-            &need,
-            m_out + r,
-            pass as u64,
-            &at_scale,
-            cancel,
-            stats,
-        )?;
-        let t = Instant::now();
-        for i in (0..cur.len()).filter(|&i| uses(i)) {
-            let list = m.neighbours.of(i);
-            let mut mean = [0f64; 3];
-            for &j in list {
-                for (c, v) in mean.iter_mut().enumerate() {
-                    *v += d[j as usize * 3 + c] as f64;
-                }
-            }
-            let inv = 1.0 / list.len().max(1) as f64;
-            let w = per.weight(i, k) * r * scale;
-            for c in 0..3 {
-                shift[i][c] += (d[i * 3 + c] as f64 - mean[c] * inv) * w;
+    for i in (0..cur.len()).filter(|&i| moving[i]) {
+        let list = m.neighbours.of(i);
+        let mut mean = [0f64; 3];
+        for &j in list {
+            for (c, v) in mean.iter_mut().enumerate() {
+                *v += d[j as usize * 3 + c] as f64;
             }
         }
-        stats.neighbour_seconds += t.elapsed().as_secs_f64();
+        let inv = 1.0 / list.len().max(1) as f64;
+        for c in 0..3 {
+            shift[i][c] = (d[i * 3 + c] as f64 - mean[c] * inv) * r;
+        }
     }
+    stats.neighbour_seconds += t.elapsed().as_secs_f64();
     // In place: a point's new position reads only the displacements, never another point's position.
     for i in (0..cur.len()).filter(|&i| moving[i]) {
         let step = (per.passes[i] - done).min(1.0) * per.steps[i];

@@ -45,7 +45,10 @@ fn is_centre(seed: u64, pass: u64, original: u64, fraction: f64) -> bool {
 
 /// One network over the cloud: returns `outputs` values per cloud point, meaningful where `need`.
 ///
-/// Patch members are found on the cloud's (input) positions, their coordinates read from `cur`.
+/// Patch members are found on the cloud's (input) positions, their coordinates read from `cur`. The patch
+/// centred on point `c` is a ball of `scales[c]` times the radius (`None`: the radius). The denoiser's
+/// displacements are returned in radii of `s.radius` (each patch's prediction times its own scale), the
+/// classifier's probabilities as they are.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn predict(
     net: &Network,
@@ -53,6 +56,7 @@ pub(crate) fn predict(
     cur: &[[f64; 3]],
     dist: &[f64],
     need: &[bool],
+    scales: Option<&[f64]>,
     margin: f64,
     pass: u64,
     s: &Settings,
@@ -79,7 +83,10 @@ pub(crate) fn predict(
     let mut sum = vec![0f64; n * outs];
     let mut weight = vec![0f64; n];
     let mut batch = PatchBatch::default();
+    let scale_of = |c: u32| scales.map_or(1.0, |v| v[c as usize]);
+    let mut radii = Vec::new();
     // Dense heads: patches per point, and the power of the centre weight (the denoiser's alone).
+    let denoise = net.stage() == pointclean_model::Stage::Denoise;
     let (coverage, power) = match net.stage() {
         pointclean_model::Stage::Outliers => (s.outlier_coverage, 0.0),
         pointclean_model::Stage::Denoise => (s.coverage, s.centre_weight),
@@ -89,12 +96,15 @@ pub(crate) fn predict(
                sum: &mut [f64],
                weight: &mut [f64],
                stats: &mut TileStats,
-               batch: &mut PatchBatch|
+               batch: &mut PatchBatch,
+               radii: &mut Vec<f64>|
      -> Result<()> {
         for chunk in centres.chunks(net.batch()) {
             cancel.check()?;
             let t = Instant::now();
-            cloud.patches(chunk, &options, s.threads, batch);
+            radii.clear();
+            radii.extend(chunk.iter().map(|&c| r * scale_of(c)));
+            cloud.ball_patches(chunk, radii, &options, s.threads, batch);
             for (p, &c) in chunk.iter().enumerate() {
                 let rows = &mut batch.members[p * np..(p + 1) * np];
                 if own && !rows.contains(&c) {
@@ -102,7 +112,7 @@ pub(crate) fn predict(
                     rows[np - 1] = c;
                     batch.counts[p] = batch.counts[p].max(np as u32);
                 }
-                let cc = cur[c as usize];
+                let (cc, rp) = (cur[c as usize], radii[p]);
                 for row in 0..np {
                     let m = batch.members[p * np + row];
                     let o = (p * np + row) * 3;
@@ -112,7 +122,7 @@ pub(crate) fn predict(
                     }
                     let q = cur[m as usize];
                     for k in 0..3 {
-                        batch.xyz[o + k] = ((q[k] - cc[k]) / r) as f32;
+                        batch.xyz[o + k] = ((q[k] - cc[k]) / rp) as f32;
                     }
                 }
             }
@@ -129,6 +139,7 @@ pub(crate) fn predict(
                         batch.xyz.copy_within(p * np * 3..(p + 1) * np * 3, q * np * 3);
                     }
                     kept.push(chunk[p]);
+                    radii[q] = radii[p];
                 }
             }
             stats.patch_seconds += t.elapsed().as_secs_f64();
@@ -150,6 +161,8 @@ pub(crate) fn predict(
                     .count();
             }
             for (p, &c) in kept.iter().enumerate() {
+                // The denoiser's displacements in radii of the run: its prediction is in radii of the patch.
+                let unit = if denoise { scale_of(c) } else { 1.0 };
                 if rows == 1 || own {
                     let row = if rows == 1 {
                         0
@@ -162,7 +175,7 @@ pub(crate) fn predict(
                     let v = &y[(p * rows + row) * outs..(p * rows + row + 1) * outs];
                     let ci = c as usize;
                     for k in 0..outs {
-                        sum[ci * outs + k] += v[k] as f64;
+                        sum[ci * outs + k] += v[k] as f64 * unit;
                     }
                     weight[ci] += 1.0;
                     continue;
@@ -176,7 +189,7 @@ pub(crate) fn predict(
                     let w = centre_weight(&batch.xyz[(p * np + row) * 3..(p * np + row + 1) * 3], power);
                     let mi = m as usize;
                     for k in 0..outs {
-                        sum[mi * outs + k] += w * v[k] as f64;
+                        sum[mi * outs + k] += w * v[k] as f64 * unit;
                     }
                     weight[mi] += w;
                 }
@@ -187,7 +200,7 @@ pub(crate) fn predict(
     match config.head {
         Head::Center => {
             let centres = by_original((0..n as u32).filter(|&i| need[i as usize]).collect());
-            run(&centres, false, &mut sum, &mut weight, stats, &mut batch)?;
+            run(&centres, false, &mut sum, &mut weight, stats, &mut batch, &mut radii)?;
         }
         Head::Dense => {
             let fraction = (coverage / np as f64).min(1.0);
@@ -198,13 +211,13 @@ pub(crate) fn predict(
                     })
                     .collect(),
             );
-            run(&centres, false, &mut sum, &mut weight, stats, &mut batch)?;
+            run(&centres, false, &mut sum, &mut weight, stats, &mut batch, &mut radii)?;
             let lonely = by_original(
                 (0..n as u32)
                     .filter(|&i| need[i as usize] && weight[i as usize] == 0.0)
                     .collect(),
             );
-            run(&lonely, true, &mut sum, &mut weight, stats, &mut batch)?;
+            run(&lonely, true, &mut sum, &mut weight, stats, &mut batch, &mut radii)?;
         }
     }
     let mut out = vec![f32::NAN; n * outs];

@@ -19,8 +19,8 @@ use crate::noise::NoiseEstimate;
 /// interpolation between its knots (constant beyond the ends). Each pass moves a point by `step` times its
 /// inflated displacement; a fractional count ends with a partial pass (1.5 passes: one pass, then half of the
 /// second). More and longer passes remove more of heavy noise and roughen light noise (`docs/MODELS.md`), so both
-/// follow the noise, and so does the denoiser's patch radius ([`Knot::scale`]): a point whose scale lies between
-/// two of the knots' scales gets the blend of the two networks' displacements, weighted linearly.
+/// follow the noise, and so does the denoiser's patch radius ([`Knot::scale`], interpolated like the rest): the
+/// patches centred on a point are cut at its own scale.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PassSchedule {
     /// By increasing σ̂ / r.
@@ -368,24 +368,6 @@ impl PassSchedule {
         self.interpolate(noise, |k| k.scale).clamp(f64::MIN_POSITIVE, 1.0)
     }
 
-    /// The patch radii (fractions of the run's radius) the knots and the thin-wall cap name, increasing, without
-    /// repeats: every point's scale ([`plan`](Self::plan)) lies between two neighbours of this list.
-    pub fn scales(&self) -> Vec<f64> {
-        let mut v: Vec<f64> = self
-            .knots
-            .iter()
-            .map(|k| k.scale)
-            .chain(self.thin_walls.map(|t| t.scale))
-            .map(|scale| scale.clamp(f64::MIN_POSITIVE, 1.0))
-            .collect();
-        if v.is_empty() {
-            v.push(1.0);
-        }
-        v.sort_by(f64::total_cmp);
-        v.dedup();
-        v
-    }
-
     /// Linear interpolation of `field` between the knots around `noise` (constant past the ends).
     fn interpolate(&self, noise: f64, field: impl Fn(&Knot) -> f64) -> f64 {
         let k = &self.knots;
@@ -413,20 +395,4 @@ impl PassSchedule {
         let jet = self.knots.iter().any(|k| k.jet > 0.0);
         passes.max(jet as usize)
     }
-}
-
-/// A patch scale as `(index, weight)` over the increasing `scales`: `weight` on `scales[index]`, the rest on
-/// `scales[index + 1]` (linear between the two around it, all on an end past it).
-pub(crate) fn scale_weights(scales: &[f64], scale: f64) -> (usize, f64) {
-    let last = scales.len() - 1;
-    if scale <= scales[0] {
-        return (0, 1.0);
-    }
-    for lo in 0..last {
-        let (a, b) = (scales[lo], scales[lo + 1]);
-        if scale <= b {
-            return (lo, (b - scale) / (b - a));
-        }
-    }
-    (last, 1.0)
 }

@@ -175,6 +175,7 @@ pub(crate) fn scores_at(
         cloud.xyz(),
         dist,
         &need,
+        None,
         0.0,
         0,
         &s.outlier_pass(net),
@@ -252,7 +253,9 @@ fn outlier_stage(
     let m_net = m1 + if s.geometric_tests() { r } else { 0.0 };
     let need: Vec<bool> = tile.dist.iter().map(|&d| d <= m_net + eps).collect();
     let pass = s.outlier_pass(net);
-    let pred = predict(net, &cloud, tile.xyz, tile.dist, &need, m_net, 0, &pass, cancel, stats)?;
+    let pred = predict(
+        net, &cloud, tile.xyz, tile.dist, &need, None, m_net, 0, &pass, cancel, stats,
+    )?;
     for i in (0..n).filter(|&i| need[i]) {
         score[i] = pred[i];
         outlier[i] = pred[i] > s.threshold;

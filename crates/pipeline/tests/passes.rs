@@ -58,9 +58,7 @@ fn the_schedule_interpolates_between_knots_and_holds_past_the_ends() {
     assert_eq!((s.scale_at(0.0), s.scale_at(3.0), s.scale_at(9.0)), (0.4, 0.4, 1.0));
     assert!((s.scale_at(4.0) - 0.7).abs() < 1e-12, "halfway: {}", s.scale_at(4.0));
     assert_eq!(s.scale_at(f64::NAN), 1.0);
-    assert_eq!(s.scales(), vec![0.4, 1.0]);
     assert_eq!(PassSchedule::constant(1.5, 2.0).at(0.3), (1.5, 2.0));
-    assert_eq!(PassSchedule::constant(1.5, 2.0).scales(), vec![1.0]);
     assert_eq!(PassSchedule::constant(1.0, 1.0).with_scale(0.5).scale_at(0.2), 0.5);
     assert_eq!(PassSchedule::constant(1.5, 2.0).max(), 2);
 }
@@ -251,7 +249,6 @@ fn thin_walls_cap_the_patch_scale_step_passes_and_jet_and_nothing_else() {
         (half.scale - 0.5 * (knots.scale + THIN_WALLS.scale)).abs() < 1e-9,
         "{half:?}"
     );
-    assert!(s.scales().contains(&THIN_WALLS.scale));
     // One reading gets less of the caps at a heavier key, and where the ramp has moved past it none.
     let mid = 0.5 * (THIN_WALLS.kurtosis.0 + THIN_WALLS.kurtosis.1);
     let light_key = THIN_WALLS.drift.0;

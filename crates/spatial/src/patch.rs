@@ -95,31 +95,67 @@ impl Cloud {
     /// Cuts the patches around `centres` (cloud positions) into `batch`, over `threads` threads; the result does
     /// not depend on `threads`. Buffers are reused: no allocation per patch.
     pub fn patches(&self, centres: &[u32], options: &PatchOptions, threads: usize, batch: &mut PatchBatch) {
+        self.cut(centres, &|_| options.shape, options, threads, batch);
+    }
+
+    /// [`patches`](Self::patches) in balls of their own radii: the patch around `centres[j]` holds the points
+    /// within `radii[j]` (file units) and is scaled by it; `options.shape` is not read.
+    ///
+    /// # Panics
+    /// If `radii` and `centres` differ in length.
+    pub fn ball_patches(
+        &self,
+        centres: &[u32],
+        radii: &[f64],
+        options: &PatchOptions,
+        threads: usize,
+        batch: &mut PatchBatch,
+    ) {
+        assert_eq!(centres.len(), radii.len(), "one radius per centre");
+        let shape = |j: usize| PatchShape::Ball { radius: radii[j] };
+        self.cut(centres, &shape, options, threads, batch);
+    }
+
+    /// The patches around `centres`, the j-th of shape `shape(j)`.
+    fn cut(
+        &self,
+        centres: &[u32],
+        shape: &(dyn Fn(usize) -> PatchShape + Sync),
+        options: &PatchOptions,
+        threads: usize,
+        batch: &mut PatchBatch,
+    ) {
         let n = options.points;
         batch.reset(n, centres.len());
         batch.centres.extend_from_slice(centres);
         let threads = threads.clamp(1, centres.len().max(1));
         let block = centres.len().div_ceil(threads).max(1);
-        let work = |cs: &[u32], xyz: &mut [f32], members: &mut [u32], counts: &mut [u32], scale: &mut [f64]| {
-            let mut s = Scratch {
-                tree: Vec::new(),
-                near: Vec::new(),
-                order: Vec::new(),
+        let work =
+            |first: usize, cs: &[u32], xyz: &mut [f32], members: &mut [u32], counts: &mut [u32], scale: &mut [f64]| {
+                let mut s = Scratch {
+                    tree: Vec::new(),
+                    near: Vec::new(),
+                    order: Vec::new(),
+                };
+                for (j, &c) in cs.iter().enumerate() {
+                    let o = PatchOptions {
+                        shape: shape(first + j),
+                        ..*options
+                    };
+                    let (count, sc) = self.patch(
+                        c,
+                        &o,
+                        &mut s,
+                        &mut xyz[j * n * 3..(j + 1) * n * 3],
+                        &mut members[j * n..(j + 1) * n],
+                    );
+                    counts[j] = count;
+                    scale[j] = sc;
+                }
             };
-            for (j, &c) in cs.iter().enumerate() {
-                let (count, sc) = self.patch(
-                    c,
-                    options,
-                    &mut s,
-                    &mut xyz[j * n * 3..(j + 1) * n * 3],
-                    &mut members[j * n..(j + 1) * n],
-                );
-                counts[j] = count;
-                scale[j] = sc;
-            }
-        };
         if threads == 1 {
             work(
+                0,
                 centres,
                 &mut batch.xyz,
                 &mut batch.members,
@@ -135,8 +171,8 @@ impl Cloud {
                 .zip(batch.members.chunks_mut(block * n))
                 .zip(batch.counts.chunks_mut(block))
                 .zip(batch.scale.chunks_mut(block));
-            for ((((cs, xyz), members), counts), scale) in parts {
-                s.spawn(move || work(cs, xyz, members, counts, scale));
+            for (b, ((((cs, xyz), members), counts), scale)) in parts.enumerate() {
+                s.spawn(move || work(b * block, cs, xyz, members, counts, scale));
             }
         });
     }

@@ -212,6 +212,42 @@ fn patches_follow_the_papers_rules() {
     }
 }
 
+#[test]
+fn ball_patches_cut_each_patch_at_its_own_radius() {
+    let xyz = cloud(4000, 3, [1000.0, -50.0, 3.0]);
+    let c = Cloud::new(xyz, (0..4000).collect());
+    let opts = PatchOptions {
+        points: 64,
+        shape: PatchShape::Knn { k: 5 },
+        seed: 7,
+    };
+    let centres: Vec<u32> = (0..4000).step_by(13).collect();
+    let radii: Vec<f64> = (0..centres.len()).map(|j| 0.4 + 0.8 * (j % 5) as f64 / 4.0).collect();
+    let mut b = PatchBatch::default();
+    c.ball_patches(&centres, &radii, &opts, 1, &mut b);
+    let mut counts = std::collections::BTreeSet::new();
+    for (j, (&centre, &radius)) in centres.iter().zip(&radii).enumerate() {
+        // The same patch as a ball of that one radius would give.
+        let mut one = PatchBatch::default();
+        let ball = PatchOptions {
+            shape: PatchShape::Ball { radius },
+            ..opts
+        };
+        c.patches(&[centre], &ball, 1, &mut one);
+        assert_eq!(b.scale[j], radius);
+        assert_eq!(b.counts[j], one.counts[0]);
+        assert_eq!(&b.members[j * 64..(j + 1) * 64], &one.members[..]);
+        assert_eq!(&b.xyz[j * 64 * 3..(j + 1) * 64 * 3], &one.xyz[..]);
+        counts.insert(one.counts[0]);
+    }
+    assert!(counts.len() > 5, "the radii should give patches of many sizes: {counts:?}");
+    for t in [2, 3] {
+        let mut bt = PatchBatch::default();
+        c.ball_patches(&centres, &radii, &opts, t, &mut bt);
+        assert!(bt == b, "{t} threads");
+    }
+}
+
 fn random_points(n: usize, seed: u64, span: f64, offset: [f64; 3]) -> Vec<[f64; 3]> {
     let mut r = SplitMix64::new(seed);
     (0..n)

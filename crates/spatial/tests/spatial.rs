@@ -240,7 +240,10 @@ fn ball_patches_cut_each_patch_at_its_own_radius() {
         assert_eq!(&b.xyz[j * 64 * 3..(j + 1) * 64 * 3], &one.xyz[..]);
         counts.insert(one.counts[0]);
     }
-    assert!(counts.len() > 5, "the radii should give patches of many sizes: {counts:?}");
+    assert!(
+        counts.len() > 5,
+        "the radii should give patches of many sizes: {counts:?}"
+    );
     for t in [2, 3] {
         let mut bt = PatchBatch::default();
         c.ball_patches(&centres, &radii, &opts, t, &mut bt);

@@ -139,7 +139,6 @@ pub(crate) fn predict(
                         batch.xyz.copy_within(p * np * 3..(p + 1) * np * 3, q * np * 3);
                     }
                     kept.push(chunk[p]);
-                    radii[q] = radii[p];
                 }
             }
             stats.patch_seconds += t.elapsed().as_secs_f64();

@@ -12,8 +12,8 @@ use crate::settings::Settings;
 use crate::tile::TileStats;
 use crate::Cancel;
 
-/// The default [`Settings::coverage`]: 8 denoiser patches per point and pass, 1–3 % less error than 4 on every
-/// training shape for about a fifth more denoising time (`docs/MODELS.md`, heuristics table).
+/// The default [`Settings::coverage`]: 8 denoiser patches per point and pass; 4 give 0.5–18 % more error on
+/// every training shape and level for half the denoiser's patches (`docs/MODELS.md`, heuristics table).
 pub const COVERAGE: f64 = 8.0;
 
 /// The default [`Settings::centre_weight`]: a dense denoiser prediction weighs `1 − 0.99·ρ²` in a point's mean

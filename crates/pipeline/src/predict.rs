@@ -84,27 +84,25 @@ pub(crate) fn predict(
     let mut weight = vec![0f64; n];
     let mut batch = PatchBatch::default();
     let scale_of = |c: u32| scales.map_or(1.0, |v| v[c as usize]);
-    let mut radii = Vec::new();
     // Dense heads: patches per point, and the power of the centre weight (the denoiser's alone).
-    let denoise = net.stage() == pointclean_model::Stage::Denoise;
-    let (coverage, power) = match net.stage() {
-        pointclean_model::Stage::Outliers => (s.outlier_coverage, 0.0),
-        pointclean_model::Stage::Denoise => (s.coverage, s.centre_weight),
+    let (coverage, power, denoise) = match net.stage() {
+        pointclean_model::Stage::Outliers => (s.outlier_coverage, 0.0, false),
+        pointclean_model::Stage::Denoise => (s.coverage, s.centre_weight, true),
     };
     let run = |centres: &[u32],
                own: bool,
                sum: &mut [f64],
                weight: &mut [f64],
                stats: &mut TileStats,
-               batch: &mut PatchBatch,
-               radii: &mut Vec<f64>|
+               batch: &mut PatchBatch|
      -> Result<()> {
+        let mut radii = Vec::with_capacity(net.batch());
         for chunk in centres.chunks(net.batch()) {
             cancel.check()?;
             let t = Instant::now();
             radii.clear();
             radii.extend(chunk.iter().map(|&c| r * scale_of(c)));
-            cloud.ball_patches(chunk, radii, &options, s.threads, batch);
+            cloud.ball_patches(chunk, &radii, &options, s.threads, batch);
             for (p, &c) in chunk.iter().enumerate() {
                 let rows = &mut batch.members[p * np..(p + 1) * np];
                 if own && !rows.contains(&c) {
@@ -112,7 +110,7 @@ pub(crate) fn predict(
                     rows[np - 1] = c;
                     batch.counts[p] = batch.counts[p].max(np as u32);
                 }
-                let (cc, rp) = (cur[c as usize], radii[p]);
+                let (cc, rp) = (cur[c as usize], batch.scale[p]);
                 for row in 0..np {
                     let m = batch.members[p * np + row];
                     let o = (p * np + row) * 3;
@@ -199,7 +197,7 @@ pub(crate) fn predict(
     match config.head {
         Head::Center => {
             let centres = by_original((0..n as u32).filter(|&i| need[i as usize]).collect());
-            run(&centres, false, &mut sum, &mut weight, stats, &mut batch, &mut radii)?;
+            run(&centres, false, &mut sum, &mut weight, stats, &mut batch)?;
         }
         Head::Dense => {
             let fraction = (coverage / np as f64).min(1.0);
@@ -210,13 +208,13 @@ pub(crate) fn predict(
                     })
                     .collect(),
             );
-            run(&centres, false, &mut sum, &mut weight, stats, &mut batch, &mut radii)?;
+            run(&centres, false, &mut sum, &mut weight, stats, &mut batch)?;
             let lonely = by_original(
                 (0..n as u32)
                     .filter(|&i| need[i as usize] && weight[i as usize] == 0.0)
                     .collect(),
             );
-            run(&lonely, true, &mut sum, &mut weight, stats, &mut batch, &mut radii)?;
+            run(&lonely, true, &mut sum, &mut weight, stats, &mut batch)?;
         }
     }
     let mut out = vec![f32::NAN; n * outs];

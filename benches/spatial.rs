@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use pointclean_spatial::{
-    Bounds, Cloud, GridMode, PatchBatch, PatchOptions, PatchShape, PointIndex, SpillWriter, SplitMix64, Tiling,
+    Bounds, Cloud, GridMode, KnnGrid, PatchBatch, PatchOptions, PatchShape, PointIndex, SpillWriter, SplitMix64, Tiling,
 };
 use rstar::primitives::GeomWithData;
 use rstar::RTree;
@@ -200,10 +200,32 @@ fn main() {
         })
         .1
     });
+    let (grid, grid_build) = timed(|| KnnGrid::new(&cloud, 100));
+    let grid_knn = median3(|| {
+        timed(|| {
+            let (mut s, mut o) = (Vec::new(), Vec::new());
+            centres
+                .iter()
+                .map(|&c| {
+                    grid.knn(&xyz[c as usize], 100, Some(radius as f64 * 2.0), &mut s, &mut o);
+                    o.len()
+                })
+                .sum::<usize>()
+        })
+        .1
+    });
+    let settled = centres
+        .iter()
+        .filter(|&&c| grid.settles(&xyz[c as usize], 100, Some(radius as f64 * 2.0)))
+        .count();
     println!(
-        "  exact (Cloud, 1 thread): ball {:.0}k q/s, kNN-100 capped {:.0}k q/s",
+        "  exact (Cloud, 1 thread): ball {:.0}k q/s, kNN-100 capped {:.0}k q/s; through a KnnGrid {:.0}k q/s \
+         ({:.1}x, {:.1} % settled by the grid, built in {grid_build:.3} s)",
         qps(exact_ball),
-        qps(exact_knn)
+        qps(exact_knn),
+        qps(grid_knn),
+        exact_knn / grid_knn,
+        100.0 * settled as f64 / centres.len() as f64
     );
     for (points, per_ball) in [(500usize, 600.0f64), (256, 300.0), (128, 150.0)] {
         let r = (per_ball / 4.0 / std::f64::consts::PI).sqrt();

@@ -15,7 +15,7 @@
 //! (`docs/MODELS.md`); these tests read no network.
 
 use pointclean_spatial::linalg::{covariance, sym_eigen3};
-use pointclean_spatial::{Cloud, Near, Neighbour};
+use pointclean_spatial::{Cloud, KnnGrid, Near, Neighbour};
 
 use crate::error::Result;
 use crate::height_fit::SurfaceFit;
@@ -117,12 +117,12 @@ pub const GEOMETRY_NEIGHBOURS: usize = 16;
 /// 31–70 % and 1.4–8 % (`docs/MODELS.md`): the lower one, since a point left alone is the safe mistake.
 pub const VOLUMETRIC_SPHERICITY: f64 = 0.03;
 
-/// Is point `i` of `cloud` volume scatter: is its neighbourhood volumetric at every scale ([`GEOMETRY_NEIGHBOURS`]
+/// Is point `i` of `grid`'s cloud volume scatter: is its neighbourhood volumetric at every scale ([`GEOMETRY_NEIGHBOURS`]
 /// ×1, ×2, ×4 nearest points, all within `cap`)? A point with too few neighbours to tell is not.
-pub fn volumetric(cloud: &Cloud, i: usize, cap: f64, scratch: &mut Scratch) -> bool {
+pub fn volumetric(grid: &KnnGrid, i: usize, cap: f64, scratch: &mut Scratch) -> bool {
     let most = 4 * GEOMETRY_NEIGHBOURS;
-    let xyz = cloud.xyz();
-    cloud.knn(&xyz[i], most + 1, Some(cap), &mut scratch.0, &mut scratch.1);
+    let xyz = grid.cloud().xyz();
+    grid.knn(&xyz[i], most + 1, Some(cap), &mut scratch.0, &mut scratch.1);
     let near = &scratch.1;
     for k in [GEOMETRY_NEIGHBOURS, 2 * GEOMETRY_NEIGHBOURS, most] {
         if near.len() < k + 1 {
@@ -512,9 +512,10 @@ pub fn surface_noise(
         }
         let flat = FlatCloud::new(&mine, &(0..mine.len() as u64).collect::<Vec<_>>());
         let cap = fit.cap(cap, metres_per_unit);
+        let grid = flat.grid(fit.sizes[0]);
         let mut residuals: Vec<f64> = par_map(mine.len(), threads, |i| {
             let mut scratch = Scratch::default();
-            let near = flat.near(i, fit.sizes[0], cap, &mut scratch);
+            let near = flat.near(&grid, i, fit.sizes[0], cap, &mut scratch);
             fit.reference(&near).unwrap_or(f64::NAN)
         })
         .into_iter()
@@ -543,11 +544,17 @@ impl FlatCloud {
         }
     }
 
-    /// The `k` nearest points to point `i` in XY within `cap` (itself first), as XY offsets and heights.
-    fn near(&self, i: usize, k: usize, cap: f64, scratch: &mut Scratch) -> Vec<([f64; 2], f64)> {
+    /// A grid over the XY positions for queries of `k` points.
+    fn grid(&self, k: usize) -> KnnGrid<'_> {
+        KnnGrid::new(&self.cloud, k)
+    }
+
+    /// The `k` nearest points to point `i` in XY within `cap` (itself first), as XY offsets and heights; `grid`
+    /// is [`grid`](Self::grid)'s.
+    fn near(&self, grid: &KnnGrid, i: usize, k: usize, cap: f64, scratch: &mut Scratch) -> Vec<([f64; 2], f64)> {
         let xy = self.cloud.xyz();
         let q = xy[i];
-        self.cloud.knn(&q, k, Some(cap), &mut scratch.0, &mut scratch.1);
+        grid.knn(&q, k, Some(cap), &mut scratch.0, &mut scratch.1);
         scratch
             .1
             .iter()
@@ -625,9 +632,10 @@ pub(crate) fn clean_tile(
             let core: Vec<usize> = (0..members.len()).filter(|&j| members[j] < tile.core).collect();
             let most = *a.fit.sizes.last().expect("sizes");
             let cap = a.fit.cap(r, a.noise.metres_per_unit);
+            let grid = flat.grid(most);
             let heights = par_map(core.len(), s.threads, |c| {
                 let mut scratch = Scratch::default();
-                let near = flat.near(core[c], most, cap, &mut scratch);
+                let near = flat.near(&grid, core[c], most, cap, &mut scratch);
                 a.fit.height(&near, noise)
             });
             for (c, h) in core.iter().zip(heights) {
@@ -669,6 +677,7 @@ fn surface_points(
     let (xyz, dist) = (tile.xyz, tile.dist);
     let geometry = (0..xyz.len()).any(|i| dist[i] <= margin && role::of(tags[i]) == role::GEOMETRY);
     let cloud = geometry.then(|| Cloud::new(xyz.to_vec(), tile.original.to_vec()));
+    let grid = cloud.as_ref().map(|c| KnnGrid::new(c, 4 * GEOMETRY_NEIGHBOURS + 1));
     let surface = par_map(xyz.len(), threads, |i| {
         if dist[i] > margin {
             return false;
@@ -678,7 +687,7 @@ fn surface_points(
             role::GEOMETRY => {
                 let mut scratch = Scratch::default();
                 !volumetric(
-                    cloud.as_ref().expect("built for geometry points"),
+                    grid.as_ref().expect("built for geometry points"),
                     i,
                     radius,
                     &mut scratch,

@@ -1,7 +1,7 @@
 //! Whole-cloud checks a run makes on a sample before its tiles: does the cloud read noise-free (then it is not
 //! denoised), is it crowded with outliers (then the spacing test runs)?
 
-use pointclean_spatial::{par_map, SplitMix64};
+use pointclean_spatial::{par_map, KnnGrid, SplitMix64};
 
 use crate::error::Result;
 use crate::network::Network;
@@ -97,8 +97,9 @@ impl Settings {
         let share = 1.0 - kept.len() as f64 / sample.len() as f64;
         let spacing = if share >= test.share && kept.len() > SPACING_K {
             let (kept_cloud, _) = whole_cloud(&kept);
+            let grid = KnnGrid::new(&kept_cloud, SPACING_K + 1);
             let gaps = par_map(kept.len(), self.threads, |i| {
-                spacing_distance(&kept_cloud, i, None).unwrap_or(f64::NAN)
+                spacing_distance(&grid, i, None).unwrap_or(f64::NAN)
             });
             Some(lower_median(gaps.into_iter()) * fraction.clamp(0.0, 1.0).sqrt()).filter(|s| *s > 0.0)
         } else {

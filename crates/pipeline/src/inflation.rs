@@ -1,7 +1,7 @@
 //! Inflation neighbourhoods: each point's k = 100 nearest input positions within the radius, whose mean
 //! displacement each pass subtracts (PointCleanNet's inflation correction).
 
-use pointclean_spatial::{Cloud, Near};
+use pointclean_spatial::{Cloud, KnnGrid, Near};
 
 use crate::settings::Settings;
 
@@ -30,6 +30,8 @@ pub(crate) fn inflation_neighbours(cloud: &Cloud, dist: &[f64], margin: f64, s: 
     let n = cloud.len();
     let threads = s.threads.clamp(1, n.max(1));
     let block = n.div_ceil(threads).max(1);
+    let grid = KnnGrid::new(cloud, s.inflation_k);
+    let grid = &grid;
     let parts: Vec<Part> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..n)
             .step_by(block)
@@ -44,7 +46,7 @@ pub(crate) fn inflation_neighbours(cloud: &Cloud, dist: &[f64], margin: f64, s: 
                     let mut near: Vec<Near> = Vec::new();
                     for i in start..end {
                         if dist[i] <= margin {
-                            cloud.knn(&cloud.xyz()[i], s.inflation_k, Some(s.radius), &mut scratch, &mut near);
+                            grid.knn(&cloud.xyz()[i], s.inflation_k, Some(s.radius), &mut scratch, &mut near);
                             items.extend(near.iter().map(|m| m.index));
                         }
                         offsets.push(items.len());

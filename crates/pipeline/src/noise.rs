@@ -1,7 +1,7 @@
 //! The noise estimate of a point: the median, over its inflation neighbours, of the residual of a local quadric
 //! fit, and a wide fit that corrects it for the sampling density ([`crate::PassSchedule`] reads them).
 
-use pointclean_spatial::{par_map, Cloud, Coord, Jet, SplitMix64};
+use pointclean_spatial::{par_map, Cloud, Coord, Jet, KnnGrid, SplitMix64};
 
 use crate::inflation::{inflation_neighbours, Lists};
 use crate::schedule::JET_MAX_POINTS;
@@ -96,6 +96,7 @@ pub(crate) fn noise_estimates(
     let xyz = cloud.xyz();
     let wide2 = (WIDE_NOISE_RADIUS * s.radius).powi(2);
     let far = fits.sheets.then(|| far_points(cloud));
+    let far = far.as_ref().map(|c| KnnGrid::new(c, JET_MAX_POINTS));
     let none = NoiseEstimate {
         narrow: f64::NAN,
         wide: f64::NAN,
@@ -169,13 +170,13 @@ fn far_points(cloud: &Cloud) -> Cloud {
 
 /// Excess kurtosis of the residuals of the jet through the nearest (up to 128) of `far` within `radius` of `q`
 /// (`NaN` with fewer than [`WIDE_NOISE_MIN_POINTS`]).
-fn far_kurtosis(far: &Cloud, q: &[f64; 3], radius: f64) -> f64 {
+fn far_kurtosis(far: &KnnGrid, q: &[f64; 3], radius: f64) -> f64 {
     let (mut scratch, mut near) = (Vec::new(), Vec::new());
     far.knn(q, JET_MAX_POINTS, Some(radius), &mut scratch, &mut near);
     if near.len() < WIDE_NOISE_MIN_POINTS {
         return f64::NAN;
     }
-    Jet::<JET_MAX_POINTS>::fit(near.iter().map(|n| far.xyz()[n.index as usize])).residual_kurtosis()
+    Jet::<JET_MAX_POINTS>::fit(near.iter().map(|n| far.cloud().xyz()[n.index as usize])).residual_kurtosis()
 }
 
 /// The lower median of the values that are not `NaN` (`NaN` when none is): a point's typical neighbour.

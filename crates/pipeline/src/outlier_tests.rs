@@ -2,7 +2,7 @@
 //! whose radius follows the local density), off-surface (far from the local jet), spacing (sparser than the
 //! cloud's typical spacing, on a cloud crowded with outliers).
 
-use pointclean_spatial::{par_map, Cloud, Jet, Near};
+use pointclean_spatial::{par_map, Cloud, Jet, KnnGrid, Near};
 
 use crate::noise::lower_median;
 use crate::tile::whole_cloud;
@@ -80,12 +80,16 @@ fn isolation_distance(near: &[Near], cap: f64) -> f64 {
 /// any head's outlier reach.
 pub(crate) fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, threads: usize) -> Vec<bool> {
     let cap = 0.5 * r;
+    let (own, reference) = (
+        KnnGrid::new(cloud, ISOLATION_K + 1),
+        KnnGrid::new(cloud, ISOLATION_REFERENCE),
+    );
     let gap = par_map(dist.len(), threads, |j| {
         if dist[j] > margin + cap {
             return f64::NAN;
         }
         let (mut scratch, mut near) = (Vec::new(), Vec::new());
-        cloud.knn(&cloud.xyz()[j], ISOLATION_K + 1, Some(cap), &mut scratch, &mut near);
+        own.knn(&cloud.xyz()[j], ISOLATION_K + 1, Some(cap), &mut scratch, &mut near);
         isolation_distance(&near, cap)
     });
     par_map(dist.len(), threads, |i| {
@@ -93,7 +97,7 @@ pub(crate) fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor
             return false;
         }
         let (mut scratch, mut near) = (Vec::new(), Vec::new());
-        cloud.knn(&cloud.xyz()[i], ISOLATION_REFERENCE, Some(cap), &mut scratch, &mut near);
+        reference.knn(&cloud.xyz()[i], ISOLATION_REFERENCE, Some(cap), &mut scratch, &mut near);
         let typical = lower_median(near.iter().map(|m| gap[m.index as usize]));
         // Where most neighbours are duplicates the typical distance is 0 and says nothing: no verdict.
         typical > 0.0 && gap[i] > factor * typical
@@ -105,19 +109,20 @@ pub(crate) fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor
 /// fewer than [`SPACING_K`] others within r/2, where `limit` is below r/2. It reads r/2 from a point.
 pub(crate) fn sparse(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, limit: f64, threads: usize) -> Vec<bool> {
     let cap = 0.5 * r;
+    let grid = KnnGrid::new(cloud, SPACING_K + 1);
     par_map(dist.len(), threads, |i| {
         if dist[i] > margin {
             return false;
         }
-        spacing_distance(cloud, i, Some(cap)).unwrap_or(cap) > limit
+        spacing_distance(&grid, i, Some(cap)).unwrap_or(cap) > limit
     })
 }
 
 /// The distance from point `i` of `cloud` to its [`SPACING_K`]-th nearest other point (within `cap`, if given);
 /// `None` where it has fewer others (within `cap`).
-pub(crate) fn spacing_distance(cloud: &Cloud, i: usize, cap: Option<f64>) -> Option<f64> {
+pub(crate) fn spacing_distance(grid: &KnnGrid, i: usize, cap: Option<f64>) -> Option<f64> {
     let (mut scratch, mut near) = (Vec::new(), Vec::new());
-    cloud.knn(&cloud.xyz()[i], SPACING_K + 1, cap, &mut scratch, &mut near);
+    grid.knn(&grid.cloud().xyz()[i], SPACING_K + 1, cap, &mut scratch, &mut near);
     near.get(SPACING_K).map(|m| m.dist)
 }
 
@@ -148,12 +153,13 @@ pub fn off_surface_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: u
 pub(crate) fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, threads: usize) -> Vec<bool> {
     let cap = 0.5 * r;
     let xyz = cloud.xyz();
+    let grid = KnnGrid::new(cloud, SURFACE_NEIGHBOURS + 1);
     let local = par_map(dist.len(), threads, |j| {
         if dist[j] > margin + cap {
             return (f64::NAN, f64::NAN);
         }
         let (mut scratch, mut near) = (Vec::new(), Vec::new());
-        cloud.knn(&xyz[j], SURFACE_NEIGHBOURS + 1, Some(cap), &mut scratch, &mut near);
+        grid.knn(&xyz[j], SURFACE_NEIGHBOURS + 1, Some(cap), &mut scratch, &mut near);
         let spacing = isolation_distance(&near, cap);
         let others = near
             .iter()
@@ -171,7 +177,7 @@ pub(crate) fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, fact
             return false;
         }
         let (mut scratch, mut near) = (Vec::new(), Vec::new());
-        cloud.knn(&xyz[i], SURFACE_NEIGHBOURS, Some(cap), &mut scratch, &mut near);
+        grid.knn(&xyz[i], SURFACE_NEIGHBOURS, Some(cap), &mut scratch, &mut near);
         let typical = lower_median(near.iter().map(|m| local[m.index as usize].0));
         let spacing = lower_median(near.iter().map(|m| local[m.index as usize].1));
         spacing > 0.0 && offset > spacing && offset > factor * typical

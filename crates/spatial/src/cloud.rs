@@ -20,6 +20,11 @@ pub struct Cloud {
     slack: f64,
 }
 
+/// The distance every exact query measures, in `f64`.
+pub(crate) fn exact_dist(a: &[f64; 3], q: &[f64; 3]) -> f64 {
+    ((a[0] - q[0]).powi(2) + (a[1] - q[1]).powi(2) + (a[2] - q[2]).powi(2)).sqrt()
+}
+
 /// A neighbour found by an exact query: position in the cloud and distance (not squared).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Near {
@@ -92,11 +97,11 @@ impl Cloud {
     }
 
     fn dist(&self, a: &[f64; 3], b: usize) -> f64 {
-        let q = &self.xyz[b];
-        ((a[0] - q[0]).powi(2) + (a[1] - q[1]).powi(2) + (a[2] - q[2]).powi(2)).sqrt()
+        exact_dist(a, &self.xyz[b])
     }
 
-    fn order(&self, v: &mut [Near]) {
+    /// Sorts by (distance, original index): the order of every exact query's answer.
+    pub(crate) fn order(&self, v: &mut [Near]) {
         v.sort_unstable_by(|a, b| {
             a.dist
                 .total_cmp(&b.dist)

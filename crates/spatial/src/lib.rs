@@ -5,7 +5,8 @@
 //!   brute force, batch queries independent of the thread count.
 //! - [`Cloud`]: a tile's (or a small cloud's) points with *exact* `f64` queries over an `f32` tile-local index,
 //!   ties broken by original index; [`Cloud::patches`] cuts PointCleanNet patches into a [`PatchBatch`]
-//!   (`[B, N, 3]` f32), subsampled reproducibly from the global seed and each centre's original index.
+//!   (`[B, N, 3]` f32), subsampled reproducibly from the global seed and each centre's original index;
+//!   [`KnnGrid`] answers a tile's many k-nearest queries of one k as [`Cloud::knn`] does, from a uniform grid.
 //! - [`RadiusPolicy`]: relative to the diagonal, absolute, or `Auto` from the density.
 //! - [`Tiling`]: an XY or XYZ grid whose tiles have a core (each point in exactly one) and a halo (the halo rule in
 //!   its module doc says how wide a halo makes results exact on core points).
@@ -33,6 +34,7 @@
 
 mod cloud;
 mod error;
+mod grid;
 mod jet;
 pub mod linalg;
 mod neighbours;
@@ -45,6 +47,7 @@ mod tiling;
 
 pub use cloud::{Cloud, Near};
 pub use error::{Error, Result};
+pub use grid::KnnGrid;
 pub use jet::Jet;
 pub use neighbours::{brute, Coord, Neighbour, Neighbourhoods, PointIndex};
 pub use par::par_map;

@@ -3,8 +3,8 @@
 use std::path::Path;
 
 use pointclean_spatial::{
-    auto_radius, brute, Bounds, Cloud, GridMode, Near, PatchBatch, PatchOptions, PatchShape, PointIndex, SpillWriter,
-    SplitMix64, Tiling, PADDING,
+    auto_radius, brute, Bounds, Cloud, GridMode, KnnGrid, Near, PatchBatch, PatchOptions, PatchShape, PointIndex,
+    SpillWriter, SplitMix64, Tiling, PADDING,
 };
 
 /// Random points, a share of them on an integer lattice (ties) and some exact duplicates.
@@ -555,6 +555,71 @@ fn planned_tiles_fit_the_memory_budget() {
     )
     .unwrap();
     assert_eq!(one.len(), 1);
+}
+
+/// `KnnGrid::knn` at `q`, uncapped and capped at `cap`, equals `Cloud::knn` and the brute-force exact order.
+fn assert_grid_exact(g: &KnnGrid, c: &Cloud, xyz: &[[f64; 3]], orig: &[u64], q: &[f64; 3], k: usize, cap: f64) {
+    let (mut s, mut out, mut tree) = (Vec::new(), Vec::new(), Vec::new());
+    for cap in [None, Some(cap)] {
+        g.knn(q, k, cap, &mut s, &mut out);
+        c.knn(q, k, cap, &mut s, &mut tree);
+        let mut want = exact_ball(xyz, orig, q, cap.unwrap_or(f64::INFINITY));
+        want.truncate(k);
+        assert_eq!(named(c, &out), want, "k={k} cap {cap:?} at {q:?}");
+        assert_eq!(out, tree, "k={k} cap {cap:?} at {q:?}");
+    }
+}
+
+#[test]
+fn knn_grid_answers_as_the_tree_does_on_surfaces_lattices_and_far_queries() {
+    // A noisy sphere at LIDAR offsets (the grid settles most queries), a lattice full of ties with duplicates,
+    // and queries off the cloud, on its faces and far outside (the tree answers those).
+    let mut r = SplitMix64::new(5);
+    let mut sphere: Vec<[f64; 3]> = (0..6000)
+        .map(|_| {
+            let (z, t) = (2.0 * r.uniform() - 1.0, std::f64::consts::TAU * r.uniform());
+            let rad = 10.0 + 0.05 * (r.uniform() - 0.5);
+            let s = (1.0 - z * z).sqrt();
+            [
+                512_345.0 + rad * s * t.cos(),
+                4_101_234.0 + rad * s * t.sin(),
+                210.0 + rad * z,
+            ]
+        })
+        .collect();
+    sphere.extend_from_within(0..300);
+    let mut lattice = Vec::new();
+    for i in 0..30 {
+        for j in 0..30 {
+            for l in 0..3 {
+                lattice.push([
+                    612_000.0 + i as f64 * 0.01,
+                    4_200_000.0 + j as f64 * 0.01,
+                    35.0 + l as f64 * 0.01,
+                ]);
+            }
+        }
+    }
+    lattice.extend_from_within(0..200);
+    for (xyz, k, cap) in [(sphere, 100, 1.5), (lattice, 26, 0.015)] {
+        let orig: Vec<u64> = (0..xyz.len() as u64).rev().collect();
+        let c = Cloud::new(xyz.clone(), orig.clone());
+        let g = KnnGrid::new(&c, k);
+        let far = [xyz[0][0] + 1e3, xyz[0][1], xyz[0][2]];
+        let queries: Vec<[f64; 3]> = xyz.iter().step_by(13).copied().chain([far, xyz[1]]).collect();
+        for q in &queries {
+            for k in [1, k / 2, k, 2 * k] {
+                assert_grid_exact(&g, &c, &xyz, &orig, q, k, cap);
+            }
+        }
+        let settled = queries.iter().filter(|q| g.settles(q, k, None)).count();
+        assert!(
+            settled * 2 > queries.len(),
+            "the grid settled {settled} of {} queries",
+            queries.len()
+        );
+        assert!(!g.settles(&far, k, None), "a query far off the grid");
+    }
 }
 
 #[test]

@@ -1,0 +1,190 @@
+//! A uniform grid over a [`Cloud`] for the many k-nearest queries of one k that a tile makes (its inflation
+//! lists, its far noise fits): each query reads the 3 × 3 × 3 cells around it, and where those settle the
+//! answer, it is [`Cloud::knn`]'s, bit for bit, at a fraction of a tree search's cost; elsewhere the tree
+//! answers.
+
+use std::collections::HashMap;
+
+use crate::cloud::{exact_dist, Cloud, Near};
+use crate::neighbours::Neighbour;
+
+/// Cells per axis at most (the packed key's 21 bits, less the block's reach).
+const MAX_CELLS: f64 = (1u64 << 20) as f64;
+
+/// Probes [`KnnGrid::new`] reads the typical k-th distance from.
+const PROBES: usize = 64;
+
+/// The cell side over the probes' median k-th distance: the block then holds the k nearest of most queries.
+const CELL_OVER_KTH: f64 = 1.25;
+
+/// A grid over a cloud's points, sized for `k`-nearest queries.
+pub struct KnnGrid<'a> {
+    cloud: &'a Cloud,
+    /// `None`: no grid (too few points, a degenerate or too wide extent); every query goes to the tree.
+    cells: Option<Cells>,
+}
+
+struct Cells {
+    lo: [f64; 3],
+    side: f64,
+    /// How far a point's cell can be off its coordinates by rounding, in file units.
+    margin: f64,
+    /// Cell key → range of `order`.
+    ranges: HashMap<u64, (u32, u32)>,
+    /// Point indices by cell, and their coordinates.
+    order: Vec<u32>,
+    xyz: Vec<[f64; 3]>,
+}
+
+impl<'a> KnnGrid<'a> {
+    /// A grid over `cloud` for queries of about `k` neighbours.
+    pub fn new(cloud: &'a Cloud, k: usize) -> KnnGrid<'a> {
+        KnnGrid {
+            cloud,
+            cells: Cells::over(cloud, k),
+        }
+    }
+
+    /// The cloud it was built over.
+    pub fn cloud(&self) -> &'a Cloud {
+        self.cloud
+    }
+
+    /// Whether the cells settle the query (else [`knn`](Self::knn) asks the tree).
+    pub fn settles(&self, q: &[f64; 3], k: usize, cap: Option<f64>) -> bool {
+        let mut out = Vec::new();
+        self.cells
+            .as_ref()
+            .is_some_and(|c| c.knn(self.cloud, q, k, cap, &mut out))
+    }
+
+    /// What [`Cloud::knn`] gives for the same arguments, exactly.
+    pub fn knn(
+        &self,
+        q: &[f64; 3],
+        k: usize,
+        cap: Option<f64>,
+        scratch: &mut Vec<Neighbour<f32>>,
+        out: &mut Vec<Near>,
+    ) {
+        let settled = self.cells.as_ref().is_some_and(|c| c.knn(self.cloud, q, k, cap, out));
+        if !settled {
+            self.cloud.knn(q, k, cap, scratch, out);
+        }
+    }
+}
+
+impl Cells {
+    fn over(cloud: &Cloud, k: usize) -> Option<Cells> {
+        let n = cloud.len();
+        if k == 0 || n < 2 * k.max(PROBES) {
+            return None;
+        }
+        let xyz = cloud.xyz();
+        let (mut scratch, mut near) = (Vec::new(), Vec::new());
+        let mut kth: Vec<f64> = (0..PROBES)
+            .map(|i| {
+                cloud.knn(&xyz[i * (n / PROBES)], k, None, &mut scratch, &mut near);
+                near.last().map_or(0.0, |m| m.dist)
+            })
+            .collect();
+        kth.sort_by(f64::total_cmp);
+        let side = kth[PROBES / 2] * CELL_OVER_KTH;
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for p in xyz {
+            if !p.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        let fits = (0..3).all(|a| ((hi[a] - lo[a]) / side) < MAX_CELLS);
+        if !(side > 0.0 && side.is_finite() && fits) {
+            return None;
+        }
+        let reach = (0..3).fold(0f64, |m, a| m.max(lo[a].abs()).max(hi[a].abs()));
+        let mut cells = Cells {
+            lo,
+            side,
+            margin: 1e-9 * (reach + side),
+            ranges: HashMap::new(),
+            order: (0..n as u32).collect(),
+            xyz: Vec::with_capacity(n),
+        };
+        let keys: Vec<u64> = xyz.iter().map(|p| cells.key(cells.cell(p))).collect();
+        cells.order.sort_unstable_by_key(|&i| (keys[i as usize], i));
+        cells.xyz.extend(cells.order.iter().map(|&i| xyz[i as usize]));
+        let mut start = 0;
+        for j in 1..=n {
+            let key = keys[cells.order[start] as usize];
+            if j == n || keys[cells.order[j] as usize] != key {
+                cells.ranges.insert(key, (start as u32, j as u32));
+                start = j;
+            }
+        }
+        Some(cells)
+    }
+
+    fn cell(&self, p: &[f64; 3]) -> [i64; 3] {
+        [0, 1, 2].map(|a| ((p[a] - self.lo[a]) / self.side).floor() as i64)
+    }
+
+    fn key(&self, c: [i64; 3]) -> u64 {
+        // Offset by one so that the block around a cell on the low faces has no negative index.
+        c.iter()
+            .fold(0u64, |key, &v| (key << 21) | ((v + 1) as u64 & 0x1F_FFFF))
+    }
+
+    /// The answer from the block of cells around `q`, into `out`; `false` where the block does not settle it.
+    fn knn(&self, cloud: &Cloud, q: &[f64; 3], k: usize, cap: Option<f64>, out: &mut Vec<Near>) -> bool {
+        let c = self.cell(q);
+        if c.iter().any(|&v| !(0..MAX_CELLS as i64).contains(&v)) || k == 0 {
+            return false;
+        }
+        // Every point outside the block is at least this far from `q`.
+        let covered = (0..3)
+            .map(|a| {
+                let low = self.lo[a] + (c[a] - 1) as f64 * self.side;
+                let high = self.lo[a] + (c[a] + 2) as f64 * self.side;
+                (q[a] - low).min(high - q[a])
+            })
+            .fold(f64::INFINITY, f64::min)
+            - self.margin;
+        out.clear();
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let Some(&(s, e)) = self.ranges.get(&self.key([c[0] + dx, c[1] + dy, c[2] + dz])) else {
+                        continue;
+                    };
+                    for j in s as usize..e as usize {
+                        out.push(Near {
+                            index: self.order[j],
+                            dist: exact_dist(q, &self.xyz[j]),
+                        });
+                    }
+                }
+            }
+        }
+        let bound = match cap {
+            // Every point within the cap is in the block: the k nearest of those are the answer.
+            Some(cap) if cap < covered => cap,
+            _ => {
+                let inside = out.iter().filter(|m| m.dist < covered).count();
+                if inside < k {
+                    return false;
+                }
+                let (_, kth, _) = out.select_nth_unstable_by(k - 1, |a, b| a.dist.total_cmp(&b.dist));
+                // Every point as near as the k-th is in the block (ties with it included).
+                let dk = kth.dist;
+                cap.map_or(dk, |c| c.min(dk))
+            }
+        };
+        out.retain(|m| m.dist <= bound);
+        cloud.order(out);
+        out.truncate(k);
+        true
+    }
+}

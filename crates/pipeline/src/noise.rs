@@ -95,8 +95,8 @@ pub(crate) fn noise_estimates(
 ) -> Vec<NoiseEstimate> {
     let xyz = cloud.xyz();
     let wide2 = (WIDE_NOISE_RADIUS * s.radius).powi(2);
-    let far = fits.sheets.then(|| far_points(cloud));
-    let far = far.as_ref().map(|c| KnnGrid::new(c, JET_MAX_POINTS));
+    let far_cloud = fits.sheets.then(|| far_points(cloud));
+    let far = far_cloud.as_ref().map(|c| KnnGrid::new(c, JET_MAX_POINTS));
     let none = NoiseEstimate {
         narrow: f64::NAN,
         wide: f64::NAN,

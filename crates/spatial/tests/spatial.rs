@@ -557,6 +557,24 @@ fn planned_tiles_fit_the_memory_budget() {
     assert_eq!(one.len(), 1);
 }
 
+/// A LAS-like 1 cm lattice, 30 × 30 × 3, at projected coordinates, its first 200 points twice.
+fn lattice() -> Vec<[f64; 3]> {
+    let mut xyz = Vec::new();
+    for i in 0..30 {
+        for j in 0..30 {
+            for l in 0..3 {
+                xyz.push([
+                    612_000.0 + i as f64 * 0.01,
+                    4_200_000.0 + j as f64 * 0.01,
+                    35.0 + l as f64 * 0.01,
+                ]);
+            }
+        }
+    }
+    xyz.extend_from_within(0..200);
+    xyz
+}
+
 /// `KnnGrid::knn` at `q`, uncapped and capped at `cap`, equals `Cloud::knn` and the brute-force exact order.
 fn assert_grid_exact(g: &KnnGrid, c: &Cloud, xyz: &[[f64; 3]], orig: &[u64], q: &[f64; 3], k: usize, cap: f64) {
     let (mut s, mut out, mut tree) = (Vec::new(), Vec::new(), Vec::new());
@@ -588,19 +606,7 @@ fn knn_grid_answers_as_the_tree_does_on_surfaces_lattices_and_far_queries() {
         })
         .collect();
     sphere.extend_from_within(0..300);
-    let mut lattice = Vec::new();
-    for i in 0..30 {
-        for j in 0..30 {
-            for l in 0..3 {
-                lattice.push([
-                    612_000.0 + i as f64 * 0.01,
-                    4_200_000.0 + j as f64 * 0.01,
-                    35.0 + l as f64 * 0.01,
-                ]);
-            }
-        }
-    }
-    lattice.extend_from_within(0..200);
+    let lattice = lattice();
     for (xyz, k, cap) in [(sphere, 100, 1.5), (lattice, 26, 0.015)] {
         let orig: Vec<u64> = (0..xyz.len() as u64).rev().collect();
         let c = Cloud::new(xyz.clone(), orig.clone());
@@ -626,19 +632,7 @@ fn knn_grid_answers_as_the_tree_does_on_surfaces_lattices_and_far_queries() {
 fn cloud_knn_is_exact_on_a_quantised_grid_full_of_ties() {
     // A LAS-like 1 cm lattice: many neighbours share the k-th distance, so the exact order must fall back to the
     // ball search; duplicates too.
-    let mut xyz = Vec::new();
-    for i in 0..30 {
-        for j in 0..30 {
-            for l in 0..3 {
-                xyz.push([
-                    612_000.0 + i as f64 * 0.01,
-                    4_200_000.0 + j as f64 * 0.01,
-                    35.0 + l as f64 * 0.01,
-                ]);
-            }
-        }
-    }
-    xyz.extend_from_within(0..200);
+    let xyz = lattice();
     let orig: Vec<u64> = (0..xyz.len() as u64).rev().collect();
     let c = Cloud::new(xyz.clone(), orig.clone());
     for q in xyz.iter().step_by(37) {

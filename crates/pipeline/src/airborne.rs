@@ -15,18 +15,18 @@
 //! (`docs/MODELS.md`); these tests read no network.
 
 use pointclean_spatial::linalg::{covariance, sym_eigen3};
-use pointclean_spatial::{Cloud, KnnGrid, Near, Neighbour};
+use pointclean_spatial::{Cloud, KnnGrid, KnnScratch};
 
 use crate::error::Result;
 use crate::height_fit::SurfaceFit;
-use pointclean_spatial::par_map;
+use pointclean_spatial::{par_map, par_map_with};
 
 use crate::settings::{Networks, Settings};
 use crate::tile::{Cleaned, TileInput, TileStats};
 use crate::Cancel;
 
 /// Query buffers of [`volumetric`], one per thread.
-pub type Scratch = (Vec<Neighbour<f32>>, Vec<Near>);
+pub type Scratch = KnnScratch;
 
 /// The role of a point, carried as its spill tag.
 pub mod role {
@@ -513,9 +513,8 @@ pub fn surface_noise(
         let flat = FlatCloud::new(&mine, &(0..mine.len() as u64).collect::<Vec<_>>());
         let cap = fit.cap(cap, metres_per_unit);
         let grid = flat.grid(fit.sizes[0]);
-        let mut residuals: Vec<f64> = par_map(mine.len(), threads, |i| {
-            let mut scratch = Scratch::default();
-            let near = flat.near(&grid, i, fit.sizes[0], cap, &mut scratch);
+        let mut residuals: Vec<f64> = par_map_with(mine.len(), threads, Scratch::default, |scratch, i| {
+            let near = flat.near(&grid, i, fit.sizes[0], cap, scratch);
             fit.reference(&near).unwrap_or(f64::NAN)
         })
         .into_iter()
@@ -633,9 +632,8 @@ pub(crate) fn clean_tile(
             let most = *a.fit.sizes.last().expect("sizes");
             let cap = a.fit.cap(r, a.noise.metres_per_unit);
             let grid = flat.grid(most);
-            let heights = par_map(core.len(), s.threads, |c| {
-                let mut scratch = Scratch::default();
-                let near = flat.near(&grid, core[c], most, cap, &mut scratch);
+            let heights = par_map_with(core.len(), s.threads, Scratch::default, |scratch, c| {
+                let near = flat.near(&grid, core[c], most, cap, scratch);
                 a.fit.height(&near, noise)
             });
             for (c, h) in core.iter().zip(heights) {
@@ -678,21 +676,13 @@ fn surface_points(
     let geometry = (0..xyz.len()).any(|i| dist[i] <= margin && role::of(tags[i]) == role::GEOMETRY);
     let cloud = geometry.then(|| Cloud::new(xyz.to_vec(), tile.original.to_vec()));
     let grid = cloud.as_ref().map(|c| KnnGrid::new(c, 4 * GEOMETRY_NEIGHBOURS + 1));
-    let surface = par_map(xyz.len(), threads, |i| {
+    let surface = par_map_with(xyz.len(), threads, Scratch::default, |scratch, i| {
         if dist[i] > margin {
             return false;
         }
         match role::of(tags[i]) {
             role::ANY | role::SURFACE => true,
-            role::GEOMETRY => {
-                let mut scratch = Scratch::default();
-                !volumetric(
-                    grid.as_ref().expect("built for geometry points"),
-                    i,
-                    radius,
-                    &mut scratch,
-                )
-            }
+            role::GEOMETRY => !volumetric(grid.as_ref().expect("built for geometry points"), i, radius, scratch),
             _ => false,
         }
     });

@@ -1,7 +1,7 @@
 //! Whole-cloud checks a run makes on a sample before its tiles: does the cloud read noise-free (then it is not
 //! denoised), is it crowded with outliers (then the spacing test runs)?
 
-use pointclean_spatial::{par_map, KnnGrid, SplitMix64};
+use pointclean_spatial::{par_map_with, KnnGrid, KnnScratch, SplitMix64};
 
 use crate::error::Result;
 use crate::network::Network;
@@ -98,8 +98,8 @@ impl Settings {
         let spacing = if share >= test.share && kept.len() > SPACING_K {
             let (kept_cloud, _) = whole_cloud(&kept);
             let grid = KnnGrid::new(&kept_cloud, SPACING_K + 1);
-            let gaps = par_map(kept.len(), self.threads, |i| {
-                spacing_distance(&grid, i, None).unwrap_or(f64::NAN)
+            let gaps = par_map_with(kept.len(), self.threads, KnnScratch::default, |scratch, i| {
+                spacing_distance(&grid, i, None, scratch).unwrap_or(f64::NAN)
             });
             Some(lower_median(gaps.into_iter()) * fraction.clamp(0.0, 1.0).sqrt()).filter(|s| *s > 0.0)
         } else {

@@ -1,7 +1,7 @@
 //! The noise estimate of a point: the median, over its inflation neighbours, of the residual of a local quadric
 //! fit, and a wide fit that corrects it for the sampling density ([`crate::PassSchedule`] reads them).
 
-use pointclean_spatial::{par_map, Cloud, Coord, Jet, KnnGrid, SplitMix64};
+use pointclean_spatial::{par_map, par_map_with, Cloud, Coord, Jet, KnnGrid, KnnScratch, SplitMix64};
 
 use crate::inflation::{inflation_neighbours, Lists};
 use crate::schedule::JET_MAX_POINTS;
@@ -102,7 +102,7 @@ pub(crate) fn noise_estimates(
         wide: f64::NAN,
         sheets: f64::NAN,
     };
-    let fit = par_map(dist.len(), s.threads, |j| {
+    let fit = par_map_with(dist.len(), s.threads, KnnScratch::default, |scratch, j| {
         let list = lists.of(j);
         if dist[j] > fit_margin || list.len() < 4 {
             return none;
@@ -121,7 +121,7 @@ pub(crate) fn noise_estimates(
             (f64::NAN, f64::NAN)
         };
         let sheets = match &far {
-            Some(far) => sheets.min(far_kurtosis(far, &xyz[j], FAR_SHEETS_RADIUS * s.radius)),
+            Some(far) => sheets.min(far_kurtosis(far, &xyz[j], FAR_SHEETS_RADIUS * s.radius, scratch)),
             None => f64::NAN,
         };
         NoiseEstimate {
@@ -170,9 +170,8 @@ fn far_points(cloud: &Cloud) -> Cloud {
 
 /// Excess kurtosis of the residuals of the jet through the nearest (up to 128) of `far` within `radius` of `q`
 /// (`NaN` with fewer than [`WIDE_NOISE_MIN_POINTS`]).
-fn far_kurtosis(far: &KnnGrid, q: &[f64; 3], radius: f64) -> f64 {
-    let (mut scratch, mut near) = (Vec::new(), Vec::new());
-    far.knn(q, JET_MAX_POINTS, Some(radius), &mut scratch, &mut near);
+fn far_kurtosis(far: &KnnGrid, q: &[f64; 3], radius: f64, (scratch, near): &mut KnnScratch) -> f64 {
+    far.knn(q, JET_MAX_POINTS, Some(radius), scratch, near);
     if near.len() < WIDE_NOISE_MIN_POINTS {
         return f64::NAN;
     }

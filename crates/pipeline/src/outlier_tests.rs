@@ -2,7 +2,7 @@
 //! whose radius follows the local density), off-surface (far from the local jet), spacing (sparser than the
 //! cloud's typical spacing, on a cloud crowded with outliers).
 
-use pointclean_spatial::{par_map, Cloud, Jet, KnnGrid, Near};
+use pointclean_spatial::{par_map_with, Cloud, Jet, KnnGrid, KnnScratch, Near};
 
 use crate::noise::lower_median;
 use crate::tile::whole_cloud;
@@ -84,20 +84,18 @@ pub(crate) fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor
         KnnGrid::new(cloud, ISOLATION_K + 1),
         KnnGrid::new(cloud, ISOLATION_REFERENCE),
     );
-    let gap = par_map(dist.len(), threads, |j| {
+    let gap = par_map_with(dist.len(), threads, KnnScratch::default, |(scratch, near), j| {
         if dist[j] > margin + cap {
             return f64::NAN;
         }
-        let (mut scratch, mut near) = (Vec::new(), Vec::new());
-        own.knn(&cloud.xyz()[j], ISOLATION_K + 1, Some(cap), &mut scratch, &mut near);
-        isolation_distance(&near, cap)
+        own.knn(&cloud.xyz()[j], ISOLATION_K + 1, Some(cap), scratch, near);
+        isolation_distance(near, cap)
     });
-    par_map(dist.len(), threads, |i| {
+    par_map_with(dist.len(), threads, KnnScratch::default, |(scratch, near), i| {
         if dist[i] > margin {
             return false;
         }
-        let (mut scratch, mut near) = (Vec::new(), Vec::new());
-        reference.knn(&cloud.xyz()[i], ISOLATION_REFERENCE, Some(cap), &mut scratch, &mut near);
+        reference.knn(&cloud.xyz()[i], ISOLATION_REFERENCE, Some(cap), scratch, near);
         let typical = lower_median(near.iter().map(|m| gap[m.index as usize]));
         // Where most neighbours are duplicates the typical distance is 0 and says nothing: no verdict.
         typical > 0.0 && gap[i] > factor * typical
@@ -110,19 +108,23 @@ pub(crate) fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor
 pub(crate) fn sparse(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, limit: f64, threads: usize) -> Vec<bool> {
     let cap = 0.5 * r;
     let grid = KnnGrid::new(cloud, SPACING_K + 1);
-    par_map(dist.len(), threads, |i| {
+    par_map_with(dist.len(), threads, KnnScratch::default, |scratch, i| {
         if dist[i] > margin {
             return false;
         }
-        spacing_distance(&grid, i, Some(cap)).unwrap_or(cap) > limit
+        spacing_distance(&grid, i, Some(cap), scratch).unwrap_or(cap) > limit
     })
 }
 
 /// The distance from point `i` of `cloud` to its [`SPACING_K`]-th nearest other point (within `cap`, if given);
 /// `None` where it has fewer others (within `cap`).
-pub(crate) fn spacing_distance(grid: &KnnGrid, i: usize, cap: Option<f64>) -> Option<f64> {
-    let (mut scratch, mut near) = (Vec::new(), Vec::new());
-    grid.knn(&grid.cloud().xyz()[i], SPACING_K + 1, cap, &mut scratch, &mut near);
+pub(crate) fn spacing_distance(
+    grid: &KnnGrid,
+    i: usize,
+    cap: Option<f64>,
+    (scratch, near): &mut KnnScratch,
+) -> Option<f64> {
+    grid.knn(&grid.cloud().xyz()[i], SPACING_K + 1, cap, scratch, near);
     near.get(SPACING_K).map(|m| m.dist)
 }
 
@@ -154,13 +156,12 @@ pub(crate) fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, fact
     let cap = 0.5 * r;
     let xyz = cloud.xyz();
     let grid = KnnGrid::new(cloud, SURFACE_NEIGHBOURS + 1);
-    let local = par_map(dist.len(), threads, |j| {
+    let local = par_map_with(dist.len(), threads, KnnScratch::default, |(scratch, near), j| {
         if dist[j] > margin + cap {
             return (f64::NAN, f64::NAN);
         }
-        let (mut scratch, mut near) = (Vec::new(), Vec::new());
-        grid.knn(&xyz[j], SURFACE_NEIGHBOURS + 1, Some(cap), &mut scratch, &mut near);
-        let spacing = isolation_distance(&near, cap);
+        grid.knn(&xyz[j], SURFACE_NEIGHBOURS + 1, Some(cap), scratch, near);
+        let spacing = isolation_distance(near, cap);
         let others = near
             .iter()
             .filter(|m| m.index as usize != j)
@@ -169,15 +170,14 @@ pub(crate) fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, fact
         let offset = Jet::<SURFACE_NEIGHBOURS>::fit(others).offset(xyz[j]);
         (offset.unwrap_or(f64::NAN), spacing)
     });
-    par_map(dist.len(), threads, |i| {
+    par_map_with(dist.len(), threads, KnnScratch::default, |(scratch, near), i| {
         let (offset, own) = local[i];
         // A point h ≥ a spacing s off the surface has its 4th neighbour about √(h² + s²) away, so its offset is
         // over half its own spacing: the rest, nearly every point, need no neighbours' medians.
         if dist[i] > margin || offset.is_nan() || offset <= 0.5 * own {
             return false;
         }
-        let (mut scratch, mut near) = (Vec::new(), Vec::new());
-        grid.knn(&xyz[i], SURFACE_NEIGHBOURS, Some(cap), &mut scratch, &mut near);
+        grid.knn(&xyz[i], SURFACE_NEIGHBOURS, Some(cap), scratch, near);
         let typical = lower_median(near.iter().map(|m| local[m.index as usize].0));
         let spacing = lower_median(near.iter().map(|m| local[m.index as usize].1));
         spacing > 0.0 && offset > spacing && offset > factor * typical

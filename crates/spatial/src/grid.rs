@@ -17,6 +17,9 @@ const PROBES: usize = 64;
 /// The cell side over the probes' median k-th distance: the block then holds the k nearest of most queries.
 const CELL_OVER_KTH: f64 = 1.25;
 
+/// The buffers of a k-nearest query ([`Cloud::knn`]'s `scratch` and `out`), kept across a loop's queries.
+pub type KnnScratch = (Vec<Neighbour<f32>>, Vec<Near>);
+
 /// A grid over a cloud's points, sized for `k`-nearest queries.
 pub struct KnnGrid<'a> {
     cloud: &'a Cloud,

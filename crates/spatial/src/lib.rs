@@ -14,7 +14,8 @@
 //!   tile's core and halo.
 //! - [`linalg`]: the little geometry the fits need (3×3 symmetric eigendecomposition, covariance, small solves);
 //!   [`Jet`]: the local degree-2 jet they fit.
-//! - [`par_map`]: the scoped-thread map every batch call of the workspace runs on.
+//! - [`par_map`]: the scoped-thread map every batch call of the workspace runs on ([`par_map_with`]: with a
+//!   scratch state per thread).
 //!
 //! This crate knows coordinates and original indices; it knows nothing of networks or of file attributes. Its
 //! parallel batch calls use scoped threads inside the call; long-lived workers belong to the pipeline.
@@ -47,10 +48,10 @@ mod tiling;
 
 pub use cloud::{Cloud, Near};
 pub use error::{Error, Result};
-pub use grid::KnnGrid;
+pub use grid::{KnnGrid, KnnScratch};
 pub use jet::Jet;
 pub use neighbours::{brute, Coord, Neighbour, Neighbourhoods, PointIndex};
-pub use par::par_map;
+pub use par::{par_map, par_map_with};
 pub use patch::{patch_rng, PatchBatch, PatchOptions, PatchShape, PADDING};
 pub use radius::{auto_radius, RadiusChoice, RadiusPolicy};
 pub use rng::SplitMix64;

@@ -168,8 +168,8 @@ fn far_points(cloud: &Cloud) -> Cloud {
     Cloud::new(xyz, original)
 }
 
-/// Excess kurtosis of the residuals of the jet through the nearest (up to 128) of `far` within `radius` of `q`
-/// (`NaN` with fewer than [`WIDE_NOISE_MIN_POINTS`]).
+/// Excess kurtosis of the residuals of the jet through the nearest (up to 128) of `far`'s points within `radius`
+/// of `q` (`NaN` with fewer than [`WIDE_NOISE_MIN_POINTS`]).
 fn far_kurtosis(far: &KnnGrid, q: &[f64; 3], radius: f64, (scratch, near): &mut KnnScratch) -> f64 {
     far.knn(q, JET_MAX_POINTS, Some(radius), scratch, near);
     if near.len() < WIDE_NOISE_MIN_POINTS {

@@ -116,7 +116,7 @@ pub(crate) fn sparse(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, limit: f6
     })
 }
 
-/// The distance from point `i` of `cloud` to its [`SPACING_K`]-th nearest other point (within `cap`, if given);
+/// The distance from point `i` of `grid`'s cloud to its [`SPACING_K`]-th nearest other point (within `cap`, if given);
 /// `None` where it has fewer others (within `cap`).
 pub(crate) fn spacing_distance(
     grid: &KnnGrid,

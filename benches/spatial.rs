@@ -174,49 +174,30 @@ fn main() {
     // Exact tile queries and patches, as the pipeline uses them.
     let cloud = Cloud::new(xyz.clone(), (0..n as u64).collect());
     let centres: Vec<u32> = (0..nq).map(|_| rng.below(n as u64) as u32).collect();
-    let exact_ball = median3(|| {
-        timed(|| {
-            let (mut s, mut o) = (Vec::new(), Vec::new());
-            centres
-                .iter()
-                .map(|&c| {
-                    cloud.ball(&xyz[c as usize], radius as f64, &mut s, &mut o);
-                    o.len()
-                })
-                .sum::<usize>()
+    // Median seconds of one exact query per centre, its buffers kept across the queries.
+    let per_centre = |query: &dyn Fn(&[f64; 3], &mut Vec<_>, &mut Vec<_>)| {
+        median3(|| {
+            timed(|| {
+                let (mut s, mut o) = (Vec::new(), Vec::new());
+                centres
+                    .iter()
+                    .map(|&c| {
+                        query(&xyz[c as usize], &mut s, &mut o);
+                        o.len()
+                    })
+                    .sum::<usize>()
+            })
+            .1
         })
-        .1
-    });
-    let exact_knn = median3(|| {
-        timed(|| {
-            let (mut s, mut o) = (Vec::new(), Vec::new());
-            centres
-                .iter()
-                .map(|&c| {
-                    cloud.knn(&xyz[c as usize], 100, Some(radius as f64 * 2.0), &mut s, &mut o);
-                    o.len()
-                })
-                .sum::<usize>()
-        })
-        .1
-    });
+    };
+    let cap = Some(radius as f64 * 2.0);
+    let exact_ball = per_centre(&|q, s, o| cloud.ball(q, radius as f64, s, o));
+    let exact_knn = per_centre(&|q, s, o| cloud.knn(q, 100, cap, s, o));
     let (grid, grid_build) = timed(|| KnnGrid::new(&cloud, 100));
-    let grid_knn = median3(|| {
-        timed(|| {
-            let (mut s, mut o) = (Vec::new(), Vec::new());
-            centres
-                .iter()
-                .map(|&c| {
-                    grid.knn(&xyz[c as usize], 100, Some(radius as f64 * 2.0), &mut s, &mut o);
-                    o.len()
-                })
-                .sum::<usize>()
-        })
-        .1
-    });
+    let grid_knn = per_centre(&|q, s, o| grid.knn(q, 100, cap, s, o));
     let settled = centres
         .iter()
-        .filter(|&&c| grid.settles(&xyz[c as usize], 100, Some(radius as f64 * 2.0)))
+        .filter(|&&c| grid.settles(&xyz[c as usize], 100, cap))
         .count();
     println!(
         "  exact (Cloud, 1 thread): ball {:.0}k q/s, kNN-100 capped {:.0}k q/s; through a KnnGrid {:.0}k q/s \

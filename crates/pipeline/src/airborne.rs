@@ -25,9 +25,6 @@ use crate::settings::{Networks, Settings};
 use crate::tile::{Cleaned, TileInput, TileStats};
 use crate::Cancel;
 
-/// Query buffers of [`volumetric`], one per thread.
-pub type Scratch = KnnScratch;
-
 /// The role of a point, carried as its spill tag.
 pub mod role {
     /// No attribute says (object scans: PLY, XYZ, LAS that is neither classified nor multi-return): every point
@@ -117,9 +114,10 @@ pub const GEOMETRY_NEIGHBOURS: usize = 16;
 /// 31–70 % and 1.4–8 % (`docs/MODELS.md`): the lower one, since a point left alone is the safe mistake.
 pub const VOLUMETRIC_SPHERICITY: f64 = 0.03;
 
-/// Is point `i` of `grid`'s cloud volume scatter: is its neighbourhood volumetric at every scale ([`GEOMETRY_NEIGHBOURS`]
-/// ×1, ×2, ×4 nearest points, all within `cap`)? A point with too few neighbours to tell is not.
-pub fn volumetric(grid: &KnnGrid, i: usize, cap: f64, scratch: &mut Scratch) -> bool {
+/// Is point `i` of `grid`'s cloud volume scatter: is its neighbourhood volumetric at every scale
+/// ([`GEOMETRY_NEIGHBOURS`] ×1, ×2, ×4 nearest points, all within `cap`)? A point with too few neighbours to tell
+/// is not.
+pub fn volumetric(grid: &KnnGrid, i: usize, cap: f64, scratch: &mut KnnScratch) -> bool {
     let most = 4 * GEOMETRY_NEIGHBOURS;
     let xyz = grid.cloud().xyz();
     grid.knn(&xyz[i], most + 1, Some(cap), &mut scratch.0, &mut scratch.1);
@@ -513,7 +511,7 @@ pub fn surface_noise(
         let flat = FlatCloud::new(&mine, &(0..mine.len() as u64).collect::<Vec<_>>());
         let cap = fit.cap(cap, metres_per_unit);
         let grid = flat.grid(fit.sizes[0]);
-        let mut residuals: Vec<f64> = par_map_with(mine.len(), threads, Scratch::default, |scratch, i| {
+        let mut residuals: Vec<f64> = par_map_with(mine.len(), threads, KnnScratch::default, |scratch, i| {
             let near = flat.near(&grid, i, fit.sizes[0], cap, scratch);
             fit.reference(&near).unwrap_or(f64::NAN)
         })
@@ -550,7 +548,7 @@ impl FlatCloud {
 
     /// The `k` nearest points to point `i` in XY within `cap` (itself first), as XY offsets and heights; `grid`
     /// is [`grid`](Self::grid)'s.
-    fn near(&self, grid: &KnnGrid, i: usize, k: usize, cap: f64, scratch: &mut Scratch) -> Vec<([f64; 2], f64)> {
+    fn near(&self, grid: &KnnGrid, i: usize, k: usize, cap: f64, scratch: &mut KnnScratch) -> Vec<([f64; 2], f64)> {
         let xy = self.cloud.xyz();
         let q = xy[i];
         grid.knn(&q, k, Some(cap), &mut scratch.0, &mut scratch.1);
@@ -632,7 +630,7 @@ pub(crate) fn clean_tile(
             let most = *a.fit.sizes.last().expect("sizes");
             let cap = a.fit.cap(r, a.noise.metres_per_unit);
             let grid = flat.grid(most);
-            let heights = par_map_with(core.len(), s.threads, Scratch::default, |scratch, c| {
+            let heights = par_map_with(core.len(), s.threads, KnnScratch::default, |scratch, c| {
                 let near = flat.near(&grid, core[c], most, cap, scratch);
                 a.fit.height(&near, noise)
             });
@@ -676,7 +674,7 @@ fn surface_points(
     let geometry = (0..xyz.len()).any(|i| dist[i] <= margin && role::of(tags[i]) == role::GEOMETRY);
     let cloud = geometry.then(|| Cloud::new(xyz.to_vec(), tile.original.to_vec()));
     let grid = cloud.as_ref().map(|c| KnnGrid::new(c, 4 * GEOMETRY_NEIGHBOURS + 1));
-    let surface = par_map_with(xyz.len(), threads, Scratch::default, |scratch, i| {
+    let surface = par_map_with(xyz.len(), threads, KnnScratch::default, |scratch, i| {
         if dist[i] > margin {
             return false;
         }

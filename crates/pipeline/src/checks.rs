@@ -52,8 +52,10 @@ impl Settings {
     /// flags and, where that is at least [`SpacingTest::share`](crate::SpacingTest::share), the cloud's typical spacing: the lower median,
     /// over the sample points the network kept, of the distance to their [`SPACING_K`]-th nearest kept point,
     /// scaled by √`fraction` to the full cloud's density (exact for a whole cloud; for a sparser sample of a
-    /// surface, the expected ratio). It runs the outlier network over the whole sample; the same sample gives
-    /// the same verdict whatever the threads. `cancel` stops it.
+    /// surface, the expected ratio). It runs the outlier network over the whole sample, its patches cut at the
+    /// radius whose balls hold as many sample points as the run's hold of the cloud's
+    /// ([`at_sample_density`](Self::at_sample_density)); the same sample gives the same verdict whatever the
+    /// threads. `cancel` stops it.
     pub fn contamination_check(
         &self,
         net: &Network,
@@ -72,8 +74,9 @@ impl Settings {
         let flagged = |scores: &[f32]| scores.iter().filter(|&&p| outlier(p)).count() as f64;
         // First a few points: a clean cloud stops there, at a fraction of the network's cost.
         let (cloud, dist) = whole_cloud(sample);
+        let at = self.at_sample_density(fraction);
         let probed = probe_points(sample.len(), CONTAMINATION_PROBES, self.seed);
-        let quick = scores_at(&cloud, &dist, net, self, &probed, cancel)?;
+        let quick = scores_at(&cloud, &dist, net, &at, &probed, cancel)?;
         let share = flagged(&quick) / probed.len().max(1) as f64;
         if share < 0.5 * test.share {
             return Ok(Some(ContaminationCheck {
@@ -86,7 +89,7 @@ impl Settings {
             quick
         } else {
             let all: Vec<usize> = (0..sample.len()).collect();
-            scores_at(&cloud, &dist, net, self, &all, cancel)?
+            scores_at(&cloud, &dist, net, &at, &all, cancel)?
         };
         let kept: Vec<[f64; 3]> = sample
             .iter()
@@ -129,6 +132,18 @@ impl Settings {
         let check = self.contamination_check(net, sample, fraction, cancel)?;
         self.typical_spacing = check.and_then(|c| c.spacing);
         Ok(check)
+    }
+
+    /// These settings for a sample holding `fraction` of a surface's points: the radius grown by 1/√`fraction`,
+    /// so that its balls hold as many sample points as the run's balls hold of the cloud's. At the run's radius a
+    /// sparse sample's patches are under-filled, and the network flags what stands in them as outliers: an
+    /// eighth of a 2M-point scan with light noise, 3.9 % of its probes against 0.03 % of the cloud
+    /// (`docs/MODELS.md`).
+    pub fn at_sample_density(&self, fraction: f64) -> Settings {
+        Settings {
+            radius: self.radius / fraction.clamp(f64::MIN_POSITIVE, 1.0).sqrt(),
+            ..self.clone()
+        }
     }
 
     /// The radius the outlier pass of `net` cuts its patches at.

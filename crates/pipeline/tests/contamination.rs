@@ -1,0 +1,67 @@
+//! The contamination check on a sample of a larger cloud: the shipped outlier network reads the sample as it
+//! reads the cloud, so a noisy surface does not count as crowded with outliers because the run read an eighth
+//! of it, and a cloud that is crowded still does.
+
+use pointclean_model::Stage;
+use pointclean_pipeline::models::default_network;
+use pointclean_pipeline::{Cancel, ContaminationCheck, Settings, CONTAMINATED_SHARE, CONTAMINATION_PROBES};
+use pointclean_spatial::{auto_radius, SplitMix64};
+
+/// A standard normal draw (Box–Muller).
+fn normal(rng: &mut SplitMix64) -> f64 {
+    let u = rng.uniform().max(1e-300);
+    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * rng.uniform()).cos()
+}
+
+/// `surface` points of a wavy unit square with Gaussian noise `sigma` per axis, then `outliers` points uniform in
+/// the box one unit deep around it, shuffled together.
+fn wave(surface: usize, sigma: f64, outliers: usize, seed: u64) -> Vec<[f64; 3]> {
+    let mut rng = SplitMix64::new(seed);
+    let mut pts: Vec<[f64; 3]> = (0..surface)
+        .map(|_| {
+            let (x, y) = (rng.uniform(), rng.uniform());
+            let z = 0.05 * (6.0 * x).sin() * (5.0 * y).cos();
+            [x, y, z].map(|v| v + sigma * normal(&mut rng))
+        })
+        .collect();
+    pts.extend((0..outliers).map(|_| [rng.uniform(), rng.uniform(), rng.uniform() - 0.5]));
+    for i in (1..pts.len()).rev() {
+        pts.swap(i, rng.below(i as u64 + 1) as usize);
+    }
+    pts
+}
+
+/// The check on every eighth point of `pts`, at the radius a run would choose on the whole of it.
+fn check_on_an_eighth(pts: &[[f64; 3]]) -> ContaminationCheck {
+    let net = default_network(Stage::Outliers).unwrap();
+    let radius = auto_radius(pts, 1.0, 640, 0).unwrap();
+    let mut s = Settings::new(radius);
+    s.threads = 2;
+    let sample: Vec<[f64; 3]> = pts.iter().step_by(8).copied().collect();
+    let fraction = sample.len() as f64 / pts.len() as f64;
+    s.contamination_check(&net, &sample, fraction, &Cancel::default())
+        .unwrap()
+        .unwrap()
+}
+
+#[test]
+fn a_noisy_surface_read_through_an_eighth_of_its_points_is_not_crowded() {
+    // Noise 0.27 r: at the run's radius the eighth's patches are under-filled and the network flags 22 % of it.
+    let check = check_on_an_eighth(&wave(80_000, 0.015, 0, 1));
+    assert_eq!(check.points, CONTAMINATION_PROBES, "the probes settle it: {check:?}");
+    assert!(
+        check.share < 0.5 * CONTAMINATED_SHARE && check.spacing.is_none(),
+        "{check:?}"
+    );
+}
+
+#[test]
+fn a_cloud_crowded_with_outliers_read_through_an_eighth_of_its_points_still_is() {
+    // 30 % outliers.
+    let check = check_on_an_eighth(&wave(56_000, 0.002, 24_000, 2));
+    assert_eq!(check.points, 10_000, "past the probes, the whole sample: {check:?}");
+    assert!(
+        check.share >= CONTAMINATED_SHARE && check.spacing.is_some(),
+        "{check:?}"
+    );
+}

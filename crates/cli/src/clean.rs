@@ -456,9 +456,9 @@ pub fn summary(report: &Report, noise_class: u8) {
     let by = &report.outliers_by;
     let mode = if let Some(a) = &report.airborne {
         format!("airborne: {} low, {} high; {mode}", a.low_noise, a.high_noise)
-    } else if report.outliers > 0 {
+    } else if report.outliers > 0 || by.noise_band > 0 {
         format!(
-            "network {}, isolation {}, off-surface {}{}; {mode}",
+            "network {}, isolation {}, off-surface {}{}{}; {mode}",
             by.network,
             by.isolation,
             by.off_surface,
@@ -469,7 +469,8 @@ pub fn summary(report: &Report, noise_class: u8) {
                     100.0 * report.contaminated_share.unwrap_or(0.0)
                 ),
                 None => String::new(),
-            }
+            },
+            noise_band_kept(by.noise_band)
         )
     } else {
         mode
@@ -525,6 +526,15 @@ pub fn summary(report: &Report, noise_class: u8) {
 }
 
 /// What the airborne rules left undenoised, for the summary line (empty for an object scan or where nothing was
+/// The summary's note of the network's flags the noise band kept, where it kept any.
+fn noise_band_kept(kept: u64) -> String {
+    if kept == 0 {
+        String::new()
+    } else {
+        format!(", {kept} more kept in the noise band")
+    }
+}
+
 /// denoised).
 fn left_alone(report: &Report) -> String {
     let noise = |v: Option<f64>| v.map_or("reads noise-free".to_string(), |m| format!("noise {:.0} cm", 100.0 * m));
@@ -627,12 +637,21 @@ pub struct OutlierTestArgs {
     /// outliers and get the --spacing test; 0 runs it on any cloud [default: 0.1]
     #[arg(long)]
     pub contaminated: Option<String>,
+    /// Outlier stage, in a cloud the network does not find crowded with outliers (see --contaminated): keep the
+    /// points it flags that lie no farther from the surface of the points it kept than this many times the
+    /// typical offset there (the tails of heavy noise), or `off` [default: 3]
+    #[arg(long)]
+    pub noise_band: Option<String>,
 }
 
 impl OutlierTestArgs {
     /// Were they all left at their defaults?
     pub fn is_default(&self) -> bool {
-        self.isolation.is_none() && self.off_surface.is_none() && self.spacing.is_none() && self.contaminated.is_none()
+        self.isolation.is_none()
+            && self.off_surface.is_none()
+            && self.spacing.is_none()
+            && self.contaminated.is_none()
+            && self.noise_band.is_none()
     }
 
     /// The tests given, into `settings`.
@@ -642,6 +661,9 @@ impl OutlierTestArgs {
         }
         if let Some(v) = &self.off_surface {
             settings.off_surface = parse_test_factor("--off-surface", v)?;
+        }
+        if let Some(v) = &self.noise_band {
+            settings.noise_band = parse_test_factor("--noise-band", v)?;
         }
         if let Some(v) = &self.spacing {
             settings.spacing = parse_test_factor("--spacing", v)?.map(|factor| SpacingTest {
@@ -690,7 +712,7 @@ pub fn check_centre_weight(p: f64) -> Result<f64> {
     }
 }
 
-/// `--isolation`, `--off-surface`: a factor above 1, or `off`.
+/// `--isolation`, `--off-surface`, `--spacing`, `--noise-band`: a factor above 1, or `off`.
 fn parse_test_factor(flag: &str, v: &str) -> Result<Option<f64>> {
     if v == "off" {
         return Ok(None);

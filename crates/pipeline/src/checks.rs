@@ -31,6 +31,8 @@ pub struct ContaminationCheck {
     pub share: f64,
     /// Points scored: the probes where they settled it, or the whole sample.
     pub points: usize,
+    /// The share is at least the contaminated one ([`Settings::contaminated_share`]).
+    pub crowded: bool,
     /// The cloud's typical spacing where the share makes it contaminated ([`Settings::typical_spacing`]).
     pub spacing: Option<f64>,
 }
@@ -48,8 +50,9 @@ pub const NOISE_FREE_SHARE: f64 = 0.1;
 
 impl Settings {
     /// Is the cloud that `sample` is drawn from (`fraction` of its points) crowded with outliers? `None` where
-    /// the check does not run (no spacing test, or too few points); otherwise the share of the sample that `net`
-    /// flags and, where that is at least [`SpacingTest::share`](crate::SpacingTest::share), the cloud's typical spacing: the lower median,
+    /// the check does not run (neither the spacing test nor the noise band, or too few points); otherwise the
+    /// share of the sample that `net` flags, whether that is at least the contaminated share
+    /// ([`SpacingTest::share`](crate::SpacingTest::share)) and, where it is and the spacing test runs, the cloud's typical spacing: the lower median,
     /// over the sample points the network kept, of the distance to their [`SPACING_K`]-th nearest kept point,
     /// scaled by √`fraction` to the full cloud's density (exact for a whole cloud; for a sparser sample of a
     /// surface, the expected ratio). It runs the outlier network over the whole sample, its patches cut at the
@@ -63,9 +66,10 @@ impl Settings {
         fraction: f64,
         cancel: &Cancel,
     ) -> Result<Option<ContaminationCheck>> {
-        let Some(test) = self.spacing else {
+        if self.spacing.is_none() && self.noise_band.is_none() {
             return Ok(None);
-        };
+        }
+        let crowded_share = self.contaminated_share();
         if sample.len() <= SPACING_K {
             return Ok(None);
         }
@@ -78,10 +82,11 @@ impl Settings {
         let probed = probe_points(sample.len(), CONTAMINATION_PROBES, self.seed);
         let quick = scores_at(&cloud, &dist, net, &at, &probed, cancel)?;
         let share = flagged(&quick) / probed.len().max(1) as f64;
-        if share < 0.5 * test.share {
+        if share < 0.5 * crowded_share {
             return Ok(Some(ContaminationCheck {
                 share,
                 points: probed.len(),
+                crowded: false,
                 spacing: None,
             }));
         }
@@ -98,7 +103,8 @@ impl Settings {
             .map(|(x, _)| *x)
             .collect();
         let share = 1.0 - kept.len() as f64 / sample.len() as f64;
-        let spacing = if share >= test.share && kept.len() > SPACING_K {
+        let crowded = share >= crowded_share;
+        let spacing = if crowded && self.spacing.is_some() && kept.len() > SPACING_K {
             let (kept_cloud, _) = whole_cloud(&kept);
             let grid = KnnGrid::new(&kept_cloud, SPACING_K + 1);
             let gaps = par_map_with(kept.len(), self.threads, KnnScratch::default, |scratch, i| {
@@ -111,6 +117,7 @@ impl Settings {
         Ok(Some(ContaminationCheck {
             share,
             points: sample.len(),
+            crowded,
             spacing,
         }))
     }
@@ -126,11 +133,13 @@ impl Settings {
         cancel: &Cancel,
     ) -> Result<Option<ContaminationCheck>> {
         self.typical_spacing = None;
+        self.crowded = None;
         let Some(net) = networks.outliers else {
             return Ok(None);
         };
         let check = self.contamination_check(net, sample, fraction, cancel)?;
         self.typical_spacing = check.and_then(|c| c.spacing);
+        self.crowded = check.map(|c| c.crowded);
         Ok(check)
     }
 

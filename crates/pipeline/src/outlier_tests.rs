@@ -1,6 +1,7 @@
 //! The geometric outlier tests beside the network, run among the points it kept: isolation (a radius filter
 //! whose radius follows the local density), off-surface (far from the local jet), spacing (sparser than the
-//! cloud's typical spacing, on a cloud crowded with outliers).
+//! cloud's typical spacing, on a cloud crowded with outliers); and the noise band, which keeps the network's
+//! flags that lie within the noise of the kept surface (on a cloud not crowded with outliers).
 
 use pointclean_spatial::{par_map_with, Cloud, Jet, KnnGrid, KnnScratch, Near};
 
@@ -156,19 +157,11 @@ pub(crate) fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, fact
     let cap = 0.5 * r;
     let xyz = cloud.xyz();
     let grid = KnnGrid::new(cloud, SURFACE_NEIGHBOURS + 1);
-    let local = par_map_with(dist.len(), threads, KnnScratch::default, |(scratch, near), j| {
+    let local = par_map_with(dist.len(), threads, KnnScratch::default, |scratch, j| {
         if dist[j] > margin + cap {
             return (f64::NAN, f64::NAN);
         }
-        grid.knn(&xyz[j], SURFACE_NEIGHBOURS + 1, Some(cap), scratch, near);
-        let spacing = isolation_distance(near, cap);
-        let others = near
-            .iter()
-            .filter(|m| m.index as usize != j)
-            .take(SURFACE_NEIGHBOURS)
-            .map(|m| xyz[m.index as usize]);
-        let offset = Jet::<SURFACE_NEIGHBOURS>::fit(others).offset(xyz[j]);
-        (offset.unwrap_or(f64::NAN), spacing)
+        surface_offset(&grid, j, cap, scratch)
     });
     par_map_with(dist.len(), threads, KnnScratch::default, |(scratch, near), i| {
         let (offset, own) = local[i];
@@ -182,4 +175,60 @@ pub(crate) fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, fact
         let spacing = lower_median(near.iter().map(|m| local[m.index as usize].1));
         spacing > 0.0 && offset > spacing && offset > factor * typical
     })
+}
+
+/// Point `j`'s offset from the jet through its [`SURFACE_NEIGHBOURS`] nearest other points of `grid`'s cloud
+/// within `cap` (`NaN` with fewer than 10), and its spacing (the distance of its [`ISOLATION_K`]-th nearest).
+fn surface_offset(grid: &KnnGrid, j: usize, cap: f64, (scratch, near): &mut KnnScratch) -> (f64, f64) {
+    let xyz = grid.cloud().xyz();
+    grid.knn(&xyz[j], SURFACE_NEIGHBOURS + 1, Some(cap), scratch, near);
+    let spacing = isolation_distance(near, cap);
+    let others = near
+        .iter()
+        .filter(|m| m.index as usize != j)
+        .take(SURFACE_NEIGHBOURS)
+        .map(|m| xyz[m.index as usize]);
+    let offset = Jet::<SURFACE_NEIGHBOURS>::fit(others).offset(xyz[j]);
+    (offset.unwrap_or(f64::NAN), spacing)
+}
+
+/// The default [`Settings::noise_band`](crate::Settings::noise_band) factor (`docs/MODELS.md`).
+pub const NOISE_BAND_FACTOR: f64 = 3.0;
+
+/// Which of the points `queries` (the network's flags) lie in the noise band of the surface of `kept` (the
+/// points it kept): no farther from the jet through their [`SURFACE_NEIGHBOURS`] nearest kept points within r/2
+/// than `factor` times the typical offset there (the median of those kept points' own offsets, as the
+/// off-surface test reads them). Such a point is a tail of the surface's noise, not an outlier: where the noise
+/// is heavy against the radius the network flags them (the training shapes at 2.5 % noise and their `auto`
+/// radius, 0.5–5.3 % of their points). A point with fewer than 10 kept points within r/2 is not in the band. It
+/// reads r from a query, as the off-surface test does.
+pub(crate) fn in_noise_band(kept: &Cloud, queries: &[[f64; 3]], r: f64, factor: f64, threads: usize) -> Vec<bool> {
+    let cap = 0.5 * r;
+    let xyz = kept.xyz();
+    let grid = KnnGrid::new(kept, SURFACE_NEIGHBOURS + 1);
+    let fits: Vec<(f64, Vec<u32>)> = par_map_with(queries.len(), threads, KnnScratch::default, |(scratch, near), q| {
+        grid.knn(&queries[q], SURFACE_NEIGHBOURS, Some(cap), scratch, near);
+        let offset = Jet::<SURFACE_NEIGHBOURS>::fit(near.iter().map(|m| xyz[m.index as usize])).offset(queries[q]);
+        match offset {
+            Some(o) => (o, near.iter().map(|m| m.index).collect()),
+            None => (f64::NAN, Vec::new()),
+        }
+    });
+    let mut wanted = vec![false; kept.len()];
+    for &m in fits.iter().flat_map(|(_, near)| near) {
+        wanted[m as usize] = true;
+    }
+    let local = par_map_with(kept.len(), threads, KnnScratch::default, |scratch, j| {
+        if wanted[j] {
+            surface_offset(&grid, j, cap, scratch).0
+        } else {
+            f64::NAN
+        }
+    });
+    fits.iter()
+        .map(|(offset, near)| {
+            let typical = lower_median(near.iter().map(|&m| local[m as usize]));
+            typical > 0.0 && *offset <= factor * typical
+        })
+        .collect()
 }

@@ -3,7 +3,7 @@
 
 use crate::airborne::Airborne;
 use crate::network::Network;
-use crate::outlier_tests::{SpacingTest, ISOLATION_FACTOR, SURFACE_FACTOR};
+use crate::outlier_tests::{SpacingTest, CONTAMINATED_SHARE, ISOLATION_FACTOR, NOISE_BAND_FACTOR, SURFACE_FACTOR};
 use crate::predict::{CENTRE_WEIGHT, COVERAGE};
 use crate::schedule::PassSchedule;
 
@@ -50,6 +50,14 @@ pub struct Settings {
     /// In a cloud the outlier network finds crowded with outliers, also flag the points it kept that are sparser
     /// than the cloud's typical spacing ([`SpacingTest`], [`Settings::contamination_check`]); `None`: never.
     pub spacing: Option<SpacingTest>,
+    /// On a cloud the outlier network does not find crowded with outliers ([`Settings::crowded`]), keep the
+    /// points it flags that lie no farther from the surface of the points it kept than this many times the
+    /// typical offset there: the tails of the noise ([`NOISE_BAND_FACTOR`]); `None`: the network's flags stand.
+    pub noise_band: Option<f64>,
+    /// Whether the outlier network flags at least the contaminated share ([`SpacingTest::share`]) of the cloud,
+    /// set by [`Settings::flag_sparse_if_contaminated`]; `None` until then, or where the check did not run (the
+    /// noise band then does not run either).
+    pub crowded: Option<bool>,
     /// The cloud's typical spacing (its points' median distance to their [`SPACING_K`](crate::SPACING_K)-th nearest kept point),
     /// set by [`Settings::flag_sparse_if_contaminated`] where the cloud is contaminated: the spacing test runs
     /// only with it. `None` until then.
@@ -85,6 +93,8 @@ impl Settings {
             isolation: Some(ISOLATION_FACTOR),
             off_surface: Some(SURFACE_FACTOR),
             spacing: Some(SpacingTest::default()),
+            noise_band: Some(NOISE_BAND_FACTOR),
+            crowded: None,
             typical_spacing: None,
             airborne: None,
             inflation_k: 100,
@@ -93,9 +103,24 @@ impl Settings {
         }
     }
 
-    /// Does the outlier stage run a geometric test (isolation, off-surface, spacing) beside the network?
+    /// Does the outlier stage run a geometric test (isolation, off-surface, spacing, noise band) beside the
+    /// network?
     pub fn geometric_tests(&self) -> bool {
-        self.isolation.is_some() || self.off_surface.is_some() || self.sparse_limit().is_some()
+        self.isolation.is_some()
+            || self.off_surface.is_some()
+            || self.sparse_limit().is_some()
+            || self.band_factor().is_some()
+    }
+
+    /// The noise band's factor, where it runs (a factor and a cloud the check found not crowded).
+    pub(crate) fn band_factor(&self) -> Option<f64> {
+        self.noise_band.filter(|_| self.crowded == Some(false))
+    }
+
+    /// The share of the points the network must flag for the cloud to count as crowded with outliers: the
+    /// spacing test's, or [`CONTAMINATED_SHARE`] without it.
+    pub fn contaminated_share(&self) -> f64 {
+        self.spacing.map_or(CONTAMINATED_SHARE, |t| t.share)
     }
 
     /// The distance beyond which the spacing test flags a point's [`SPACING_K`](crate::SPACING_K)-th nearest kept point, where the

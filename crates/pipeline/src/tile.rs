@@ -29,7 +29,7 @@ use crate::airborne::{self, AirborneCounts};
 use crate::denoise;
 use crate::error::Result;
 use crate::network::Network;
-use crate::outlier_tests::{isolation, off_surface, sparse};
+use crate::outlier_tests::{in_noise_band, isolation, off_surface, sparse};
 use crate::predict::predict;
 use crate::reach::Reach;
 use crate::settings::{Networks, Settings};
@@ -58,8 +58,10 @@ pub struct TileStats {
     pub neighbour_seconds: f64,
     /// Denoising passes summed over the core points (fractional passes count their fraction; outliers 0).
     pub core_passes: f64,
-    /// Core points the outlier network flags.
+    /// Core points the outlier network flags (and the noise band does not keep).
     pub flagged_network: usize,
+    /// Core points the outlier network flags that the noise band keeps.
+    pub kept_in_noise_band: usize,
     /// Core points the isolation test adds to the network's.
     pub flagged_isolation: usize,
     /// Core points the off-surface test adds to those two.
@@ -84,6 +86,7 @@ impl TileStats {
         self.neighbour_seconds += o.neighbour_seconds;
         self.core_passes += o.core_passes;
         self.flagged_network += o.flagged_network;
+        self.kept_in_noise_band += o.kept_in_noise_band;
         self.flagged_isolation += o.flagged_isolation;
         self.flagged_off_surface += o.flagged_off_surface;
         self.flagged_spacing += o.flagged_spacing;
@@ -122,7 +125,7 @@ pub struct TileInput<'a> {
 
 /// Cleans a whole in-memory cloud (every point is core), e.g. for the quality benchmark. A cloud that reads
 /// noise-free ([`Settings::noise_free_check`] on the whole cloud) is not denoised; one crowded with outliers
-/// ([`Settings::contamination_check`]) gets the spacing test.
+/// ([`Settings::contamination_check`]) gets the spacing test, another the noise band.
 pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -> Result<(Cleaned, TileStats)> {
     let mut settings = settings.clone();
     settings.skip_denoising_if_noise_free(networks, xyz);
@@ -260,15 +263,17 @@ fn outlier_stage(
         score[i] = pred[i];
         outlier[i] = pred[i] > s.threshold;
     }
-    stats.flagged_network = outlier[..tile.core].iter().filter(|&&f| f).count();
     if s.geometric_tests() {
         geometric_tests(tile, &need, &mut outlier, s, m1 + eps, stats);
+    } else {
+        stats.flagged_network = outlier[..tile.core].iter().filter(|&&f| f).count();
     }
     Ok((score, outlier))
 }
 
 /// The isolation, off-surface and spacing tests among the points the network kept (its outliers no longer crowd
-/// the ones it missed), for the points within `margin` of the core; their flags join `outlier`.
+/// the ones it missed), for the points within `margin` of the core; their flags join `outlier`. Then the noise
+/// band: the network's flags within `margin` that lie in the noise of the kept surface are kept.
 fn geometric_tests(
     tile: &TileInput,
     need: &[bool],
@@ -295,6 +300,23 @@ fn geometric_tests(
     let sparse = s
         .sparse_limit()
         .map_or_else(none, |limit| sparse(&sub, &sub_dist, margin, r, limit, s.threads));
+    let flagged: Vec<usize> = (0..need.len())
+        .filter(|&i| outlier[i] && tile.dist[i] <= margin)
+        .collect();
+    let band = s.band_factor().map_or_else(
+        || vec![false; flagged.len()],
+        |f| {
+            let at: Vec<[f64; 3]> = flagged.iter().map(|&i| tile.xyz[i]).collect();
+            in_noise_band(&sub, &at, r, f, s.threads)
+        },
+    );
+    for (&i, &noise) in flagged.iter().zip(&band) {
+        outlier[i] = !noise;
+        if i < tile.core {
+            stats.flagged_network += !noise as usize;
+            stats.kept_in_noise_band += noise as usize;
+        }
+    }
     for (k, &i) in kept.iter().enumerate() {
         outlier[i] |= isolated[k] || off[k] || sparse[k];
         if i < tile.core {

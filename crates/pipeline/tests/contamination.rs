@@ -1,10 +1,13 @@
-//! The contamination check on a sample of a larger cloud: the shipped outlier network reads the sample as it
-//! reads the cloud, so a noisy surface does not count as crowded with outliers because the run read an eighth
-//! of it, and a cloud that is crowded still does.
+//! The contamination check and what follows from its verdict, with the shipped outlier network. On a sample
+//! of a larger cloud it reads the sample as it reads the cloud: a noisy surface does not count as crowded with
+//! outliers because the run read an eighth of it, and a cloud that is crowded still does. On a cloud that is not
+//! crowded the noise band keeps the network's flags that are the tails of the surface's noise.
 
 use pointclean_model::Stage;
 use pointclean_pipeline::models::default_network;
-use pointclean_pipeline::{Cancel, ContaminationCheck, Settings, CONTAMINATED_SHARE, CONTAMINATION_PROBES};
+use pointclean_pipeline::{
+    clean_cloud, Cancel, ContaminationCheck, Networks, Settings, CONTAMINATED_SHARE, CONTAMINATION_PROBES,
+};
 use pointclean_spatial::{auto_radius, SplitMix64};
 
 /// A standard normal draw (Box–Muller).
@@ -64,4 +67,41 @@ fn a_cloud_crowded_with_outliers_read_through_an_eighth_of_its_points_still_is()
         check.share >= CONTAMINATED_SHARE && check.spacing.is_some(),
         "{check:?}"
     );
+}
+
+#[test]
+fn on_a_cloud_not_crowded_the_noise_band_keeps_the_tails_of_heavy_noise_and_not_the_strays() {
+    // Noise 0.3 r, then 40 strays 20 σ above the surface.
+    let mut pts = wave(40_000, 0.02, 0, 3);
+    let mut rng = SplitMix64::new(4);
+    let strays: Vec<usize> = (0..40).map(|_| rng.below(pts.len() as u64) as usize).collect();
+    for &i in &strays {
+        pts[i][2] += 0.4;
+    }
+    let net = default_network(Stage::Outliers).unwrap();
+    let networks = Networks {
+        outliers: Some(&net),
+        denoise: None,
+    };
+    let mut s = Settings::new(auto_radius(&pts, 1.0, 640, 0).unwrap());
+    s.threads = 2;
+    s.isolation = None;
+    s.off_surface = None;
+    let with = clean_cloud(&pts, &networks, &s).unwrap();
+    s.noise_band = None;
+    let without = clean_cloud(&pts, &networks, &s).unwrap();
+    let count = |flags: &[bool]| flags.iter().filter(|&&f| f).count();
+    let (kept, network) = (with.1.kept_in_noise_band, count(&without.0.outlier));
+    assert!(network > 400, "the network flags the tails: {network}");
+    assert_eq!(
+        count(&with.0.outlier) + kept,
+        network,
+        "the band only keeps the network's flags"
+    );
+    assert!(kept > network / 2, "most tails kept: {kept} of {network}");
+    assert!(
+        strays.iter().all(|&i| with.0.outlier[i] && without.0.outlier[i]),
+        "every stray flagged"
+    );
+    assert_eq!(without.1.kept_in_noise_band, 0);
 }

@@ -198,6 +198,9 @@ pub struct OutlierCounts {
     pub off_surface: u64,
     /// Added by the spacing test (neither isolated nor off the surface).
     pub spacing: u64,
+    /// Flagged by the network but kept: in the noise band of the surface (not counted in the outliers).
+    #[serde(default)]
+    pub noise_band: u64,
 }
 
 /// Wall-clock seconds per stage, and summed worker seconds per step of the clean stage.

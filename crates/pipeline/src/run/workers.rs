@@ -254,6 +254,7 @@ fn add_tile_stats(report: &mut Report, total: &TileStats) {
         isolation: total.flagged_isolation as u64,
         off_surface: total.flagged_off_surface as u64,
         spacing: total.flagged_spacing as u64,
+        noise_band: total.kept_in_noise_band as u64,
     };
     if let Some(a) = &mut report.airborne {
         let c = total.airborne;

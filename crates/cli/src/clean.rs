@@ -525,7 +525,6 @@ pub fn summary(report: &Report, noise_class: u8) {
     );
 }
 
-/// What the airborne rules left undenoised, for the summary line (empty for an object scan or where nothing was
 /// The summary's note of the network's flags the noise band kept, where it kept any.
 fn noise_band_kept(kept: u64) -> String {
     if kept == 0 {
@@ -535,6 +534,7 @@ fn noise_band_kept(kept: u64) -> String {
     }
 }
 
+/// What the airborne rules left undenoised, for the summary line (empty for an object scan or where nothing was
 /// denoised).
 fn left_alone(report: &Report) -> String {
     let noise = |v: Option<f64>| v.map_or("reads noise-free".to_string(), |m| format!("noise {:.0} cm", 100.0 * m));
@@ -634,7 +634,7 @@ pub struct OutlierTestArgs {
     #[arg(long)]
     pub spacing: Option<String>,
     /// Outlier stage: the share of the points the network must flag for the cloud to count as crowded with
-    /// outliers and get the --spacing test; 0 runs it on any cloud [default: 0.1]
+    /// outliers and get the --spacing test (and not the --noise-band); 0 runs it on any cloud [default: 0.1]
     #[arg(long)]
     pub contaminated: Option<String>,
     /// Outlier stage, in a cloud the network does not find crowded with outliers (see --contaminated): keep the

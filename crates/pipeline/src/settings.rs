@@ -52,11 +52,14 @@ pub struct Settings {
     pub spacing: Option<SpacingTest>,
     /// On a cloud the outlier network does not find crowded with outliers ([`Settings::crowded`]), keep the
     /// points it flags that lie no farther from the surface of the points it kept than this many times the
-    /// typical offset there: the tails of the noise ([`NOISE_BAND_FACTOR`]); `None`: the network's flags stand.
+    /// typical offset there: the tails of the noise ([`NOISE_BAND_FACTOR`]); `None` (and in a plan written
+    /// before it existed): the network's flags stand.
+    #[serde(default)]
     pub noise_band: Option<f64>,
     /// Whether the outlier network flags at least the contaminated share ([`SpacingTest::share`]) of the cloud,
     /// set by [`Settings::flag_sparse_if_contaminated`]; `None` until then, or where the check did not run (the
     /// noise band then does not run either).
+    #[serde(default)]
     pub crowded: Option<bool>,
     /// The cloud's typical spacing (its points' median distance to their [`SPACING_K`](crate::SPACING_K)-th nearest kept point),
     /// set by [`Settings::flag_sparse_if_contaminated`] where the cloud is contaminated: the spacing test runs

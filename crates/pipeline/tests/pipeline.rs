@@ -155,6 +155,26 @@ fn tiles_threads_and_memory_limits_do_not_change_the_output() {
             "{name}: scores"
         );
     }
+    // A threshold the network passes on about 3 % of the points: the cloud is not crowded, and the noise band
+    // keeps the flags that lie in the noise of the surface, tile by tile as on the whole cloud.
+    let band = |threads, tile_size| {
+        let mut o = options(threads, tile_size, 8 << 30);
+        o.settings.threshold = s[s.len() * 97 / 100] as f32;
+        o
+    };
+    let (whole, (_, a)) = run("band.ply", band(1, None));
+    let by = &whole.outliers_by;
+    assert!(
+        by.noise_band > 0 && by.network > 0,
+        "the band keeps some flags, not all: {by:?}"
+    );
+    let (tiled, (_, b)) = run("band-tiled.ply", band(2, Some(30.0)));
+    assert_eq!(&tiled.outliers_by, by);
+    assert_eq!(
+        column(&info, &a, "classification"),
+        column(&info, &b, "classification"),
+        "band, tiled: outlier decisions"
+    );
 }
 
 /// `../shared/data/las` (tests that read it are ignored, with that reason, where it is absent).

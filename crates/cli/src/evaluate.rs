@@ -514,7 +514,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
                 "pointcleannet".into()
             } else {
                 format!(
-                    "pointcleannet ({}, radius {}, {} it, coverage {}, centre weight {}, isolation {}, off-surface {}, spacing {}{}{}{})",
+                    "pointcleannet ({}, radius {}, {} it, coverage {}, centre weight {}, isolation {}, off-surface {}, spacing {}, noise band {}{}{}{})",
                     o.model,
                     o.radius,
                     o.iterations,
@@ -525,6 +525,7 @@ pub fn bench_quality(o: &BenchOptions) -> Result<()> {
                     settings
                         .spacing
                         .map_or("off".into(), |t| format!("{} from {}", t.factor, t.share)),
+                    settings.noise_band.map_or("off".into(), |f| f.to_string()),
                     o.noise_free
                         .as_ref()
                         .map_or(String::new(), |v| format!(", noise-free {v}")),

@@ -139,7 +139,31 @@ pub const SURFACE_FACTOR: f64 = 24.0;
 /// run tests the points its network kept, so its flags are the network's plus this function's on those points.
 pub fn off_surface_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: usize) -> Vec<bool> {
     let (cloud, dist) = whole_cloud(xyz);
-    off_surface(&cloud, &dist, 0.0, radius, factor, threads)
+    let offsets = SurfaceOffsets::new(&cloud, &dist, 0.0, radius, threads);
+    off_surface(&offsets, &dist, 0.0, factor, threads)
+}
+
+/// Each point's offset from the jet through its [`SURFACE_NEIGHBOURS`] nearest other points within r/2, and its
+/// spacing ([`surface_offset`]), for the points within `margin` + r/2 of the core (`NaN` elsewhere): what the
+/// off-surface test and the noise band read, computed once for both.
+pub(crate) struct SurfaceOffsets<'a> {
+    grid: KnnGrid<'a>,
+    cap: f64,
+    local: Vec<(f64, f64)>,
+}
+
+impl<'a> SurfaceOffsets<'a> {
+    pub(crate) fn new(cloud: &'a Cloud, dist: &[f64], margin: f64, r: f64, threads: usize) -> SurfaceOffsets<'a> {
+        let cap = 0.5 * r;
+        let grid = KnnGrid::new(cloud, SURFACE_NEIGHBOURS + 1);
+        let local = par_map_with(dist.len(), threads, KnnScratch::default, |scratch, j| {
+            if dist[j] > margin + cap {
+                return (f64::NAN, f64::NAN);
+            }
+            surface_offset(&grid, j, cap, scratch)
+        });
+        SurfaceOffsets { grid, cap, local }
+    }
 }
 
 /// The off-surface test of the points within `margin` of the core (false elsewhere), on the cloud's positions.
@@ -153,16 +177,15 @@ pub fn off_surface_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: u
 /// spacing off it is not looked at further, which saves nearly every point the medians). A point with fewer than 10
 /// others within r/2 has no jet and gets no verdict (it is the isolation test's and the network's to judge), nor
 /// does one among duplicates (a typical spacing of 0). It reads r from a point, as the isolation test does.
-pub(crate) fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, threads: usize) -> Vec<bool> {
-    let cap = 0.5 * r;
-    let xyz = cloud.xyz();
-    let grid = KnnGrid::new(cloud, SURFACE_NEIGHBOURS + 1);
-    let local = par_map_with(dist.len(), threads, KnnScratch::default, |scratch, j| {
-        if dist[j] > margin + cap {
-            return (f64::NAN, f64::NAN);
-        }
-        surface_offset(&grid, j, cap, scratch)
-    });
+pub(crate) fn off_surface(
+    offsets: &SurfaceOffsets,
+    dist: &[f64],
+    margin: f64,
+    factor: f64,
+    threads: usize,
+) -> Vec<bool> {
+    let SurfaceOffsets { grid, cap, local } = offsets;
+    let xyz = grid.cloud().xyz();
     par_map_with(dist.len(), threads, KnnScratch::default, |(scratch, near), i| {
         let (offset, own) = local[i];
         // A point h ≥ a spacing s off the surface has its 4th neighbour about √(h² + s²) away, so its offset is
@@ -170,7 +193,7 @@ pub(crate) fn off_surface(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, fact
         if dist[i] > margin || offset.is_nan() || offset <= 0.5 * own {
             return false;
         }
-        grid.knn(&xyz[i], SURFACE_NEIGHBOURS, Some(cap), scratch, near);
+        grid.knn(&xyz[i], SURFACE_NEIGHBOURS, Some(*cap), scratch, near);
         let typical = lower_median(near.iter().map(|m| local[m.index as usize].0));
         let spacing = lower_median(near.iter().map(|m| local[m.index as usize].1));
         spacing > 0.0 && offset > spacing && offset > factor * typical
@@ -195,40 +218,24 @@ fn surface_offset(grid: &KnnGrid, j: usize, cap: f64, (scratch, near): &mut KnnS
 /// The default [`Settings::noise_band`](crate::Settings::noise_band) factor (`docs/MODELS.md`).
 pub const NOISE_BAND_FACTOR: f64 = 3.0;
 
-/// Which of the points `queries` (the network's flags) lie in the noise band of the surface of `kept` (the
-/// points it kept): no farther from the jet through their [`SURFACE_NEIGHBOURS`] nearest kept points within r/2
+/// Which of the points `queries` (the network's flags, within `offsets`' margin) lie in the noise band of the
+/// surface of the points it kept (`offsets`' cloud): no farther from the jet through their [`SURFACE_NEIGHBOURS`] nearest kept points within r/2
 /// than `factor` times the typical offset there (the median of those kept points' own offsets, as the
 /// off-surface test reads them). Such a point is a tail of the surface's noise, not an outlier: where the noise
 /// is heavy against the radius the network flags them (the training shapes at 2.5 % noise and their `auto`
 /// radius, 0.5–5.3 % of their points). A point with fewer than 10 kept points within r/2 is not in the band. It
 /// reads r from a query, as the off-surface test does.
-pub(crate) fn in_noise_band(kept: &Cloud, queries: &[[f64; 3]], r: f64, factor: f64, threads: usize) -> Vec<bool> {
-    let cap = 0.5 * r;
-    let xyz = kept.xyz();
-    let grid = KnnGrid::new(kept, SURFACE_NEIGHBOURS + 1);
-    let fits: Vec<(f64, Vec<u32>)> = par_map_with(queries.len(), threads, KnnScratch::default, |(scratch, near), q| {
-        grid.knn(&queries[q], SURFACE_NEIGHBOURS, Some(cap), scratch, near);
-        let offset = Jet::<SURFACE_NEIGHBOURS>::fit(near.iter().map(|m| xyz[m.index as usize])).offset(queries[q]);
-        match offset {
-            Some(o) => (o, near.iter().map(|m| m.index).collect()),
-            None => (f64::NAN, Vec::new()),
-        }
-    });
-    let mut wanted = vec![false; kept.len()];
-    for &m in fits.iter().flat_map(|(_, near)| near) {
-        wanted[m as usize] = true;
-    }
-    let local = par_map_with(kept.len(), threads, KnnScratch::default, |scratch, j| {
-        if wanted[j] {
-            surface_offset(&grid, j, cap, scratch).0
-        } else {
-            f64::NAN
-        }
-    });
-    fits.iter()
-        .map(|(offset, near)| {
-            let typical = lower_median(near.iter().map(|&m| local[m as usize]));
-            typical > 0.0 && *offset <= factor * typical
-        })
-        .collect()
+pub(crate) fn in_noise_band(offsets: &SurfaceOffsets, queries: &[[f64; 3]], factor: f64, threads: usize) -> Vec<bool> {
+    let SurfaceOffsets { grid, cap, local } = offsets;
+    let xyz = grid.cloud().xyz();
+    par_map_with(queries.len(), threads, KnnScratch::default, |(scratch, near), q| {
+        grid.knn(&queries[q], SURFACE_NEIGHBOURS, Some(*cap), scratch, near);
+        let Some(offset) =
+            Jet::<SURFACE_NEIGHBOURS>::fit(near.iter().map(|m| xyz[m.index as usize])).offset(queries[q])
+        else {
+            return false;
+        };
+        let typical = lower_median(near.iter().map(|m| local[m.index as usize].0));
+        typical > 0.0 && offset <= factor * typical
+    })
 }

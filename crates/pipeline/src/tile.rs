@@ -29,7 +29,7 @@ use crate::airborne::{self, AirborneCounts};
 use crate::denoise;
 use crate::error::Result;
 use crate::network::Network;
-use crate::outlier_tests::{in_noise_band, isolation, off_surface, sparse};
+use crate::outlier_tests::{in_noise_band, isolation, off_surface, sparse, SurfaceOffsets};
 use crate::predict::predict;
 use crate::reach::Reach;
 use crate::settings::{Networks, Settings};
@@ -294,22 +294,25 @@ fn geometric_tests(
     let isolated = s
         .isolation
         .map_or_else(none, |f| isolation(&sub, &sub_dist, margin, r, f, s.threads));
-    let off = s
-        .off_surface
-        .map_or_else(none, |f| off_surface(&sub, &sub_dist, margin, r, f, s.threads));
+    let offsets = (s.off_surface.is_some() || s.band_factor().is_some())
+        .then(|| SurfaceOffsets::new(&sub, &sub_dist, margin, r, s.threads));
+    let off = match (s.off_surface, &offsets) {
+        (Some(f), Some(o)) => off_surface(o, &sub_dist, margin, f, s.threads),
+        _ => none(),
+    };
     let sparse = s
         .sparse_limit()
         .map_or_else(none, |limit| sparse(&sub, &sub_dist, margin, r, limit, s.threads));
     let flagged: Vec<usize> = (0..need.len())
         .filter(|&i| outlier[i] && tile.dist[i] <= margin)
         .collect();
-    let band = s.band_factor().map_or_else(
-        || vec![false; flagged.len()],
-        |f| {
+    let band = match (s.band_factor(), &offsets) {
+        (Some(f), Some(o)) => {
             let at: Vec<[f64; 3]> = flagged.iter().map(|&i| tile.xyz[i]).collect();
-            in_noise_band(&sub, &at, r, f, s.threads)
-        },
-    );
+            in_noise_band(o, &at, f, s.threads)
+        }
+        _ => vec![false; flagged.len()],
+    };
     for (&i, &noise) in flagged.iter().zip(&band) {
         outlier[i] = !noise;
         if i < tile.core {

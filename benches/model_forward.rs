@@ -13,19 +13,19 @@ fn flops_per_patch(c: &Config) -> f64 {
     let rb = |i: usize, o: usize| ((i * o + o * o + if i == o { 0 } else { i * o }) as f64) * 2.0;
     let chain =
         |c0: usize, ws: &[usize], rows: f64| ws.iter().fold((c0, 0.0), |(ci, f), &w| (w, f + rb(ci, w) * rows)).1;
-    let stn = |c0: usize, w: &(Vec<usize>, Vec<usize>), out: usize| {
+    let stn = |c0: usize, w: &(Vec<usize>, Vec<usize>), out: usize, reads: f64| {
         let pw = *w.0.last().unwrap();
         let fw = *w.1.last().unwrap_or(&pw);
-        chain(c0, &w.0, n) + chain(pw, &w.1, 1.0) + (2 * fw * out) as f64
+        chain(c0, &w.0, reads) + chain(pw, &w.1, 1.0) + (2 * fw * out) as f64
     };
     let lw = *c.local.last().unwrap();
     let gw = *c.global.last().unwrap();
     let mut f = chain(3, &c.local, n) + chain(lw, &c.global, n);
     if let Some(w) = &c.qstn {
-        f += stn(3, w, 4) + 2.0 * 9.0 * n;
+        f += stn(3, w, 4, c.stn_reads() as f64) + 2.0 * 9.0 * n;
     }
     if let Some(w) = &c.fstn {
-        f += stn(lw, w, lw * lw) + 2.0 * (lw * lw) as f64 * n;
+        f += stn(lw, w, lw * lw, n) + 2.0 * (lw * lw) as f64 * n;
     }
     let hw = *c.head_widths.last().unwrap();
     f += match c.head {
@@ -66,6 +66,14 @@ fn main() {
         (Config::paper(Stage::Denoise, Head::Center), 32),
         (Config::fast(Stage::Denoise, Head::Center), 256),
         (Config::fast(Stage::Denoise, Head::Dense), 256),
+        // The shipped denoiser's: its input transform reads 32 of the 128 points.
+        (
+            Config {
+                stn_points: Some(32),
+                ..Config::fast(Stage::Denoise, Head::Dense)
+            },
+            256,
+        ),
         (Config::fast(Stage::Outliers, Head::Dense), 256),
     ] {
         let (net, _) = fresh(&config, 1, &dev).unwrap();
@@ -93,18 +101,19 @@ fn main() {
             Head::Dense => format!("{} predictions/patch", config.points),
         };
         println!(
-            "  candle  {:<6} {:?} {:?} N={:<3} B={batch:<4} {:>9.0} patches/s  {:>6.1} GFLOP/s  ({per_point}, {:.2} MFLOP/patch)",
-            config.preset, config.stage, config.head, config.points, pps, gflops, flops_per_patch(&config) / 1e6
+            "  candle  {:<6} {:?} {:?} N={:<3} STN reads {:<3} B={batch:<4} {:>9.0} patches/s  {:>6.1} GFLOP/s  ({per_point}, {:.2} MFLOP/patch)",
+            config.preset, config.stage, config.head, config.points, config.stn_reads(), pps, gflops, flops_per_patch(&config) / 1e6
         );
         let engine = Inference::new(&net).unwrap();
         let xs = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let epps = engine_patches_per_second(&engine, &xs, batch);
         println!(
-            "  engine  {:<6} {:?} {:?} N={:<3} B={batch:<4} {:>9.0} patches/s  {:>6.1} GFLOP/s  ({:.1}× candle, {:.2} MFLOP/patch done)",
+            "  engine  {:<6} {:?} {:?} N={:<3} STN reads {:<3} B={batch:<4} {:>9.0} patches/s  {:>6.1} GFLOP/s  ({:.1}× candle, {:.2} MFLOP/patch done)",
             config.preset,
             config.stage,
             config.head,
             config.points,
+            config.stn_reads(),
             epps,
             engine.flops_per_patch() * epps / 1e9,
             epps / pps,

@@ -546,6 +546,21 @@ fn train_writes_a_loadable_model_and_refuses_test_shapes() {
             .any(|d| d.as_str().unwrap().starts_with("relief: share 0.5")),
         "{data:?}"
     );
+    // An input transform reading part of each patch: outside 2..=N refused, else recorded in the model.
+    let mut part = config.clone();
+    part["options"]["epochs"] = serde_json::json!(1);
+    part["out"] = serde_json::json!(tmp.path().join("run-stn"));
+    part["stn_points"] = serde_json::json!(1);
+    std::fs::write(&cfg, serde_json::to_string(&part).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert_one_line_error(&o, "stn_points 1 (the preset's STN reads 2 to 16 rows");
+    part["stn_points"] = serde_json::json!(8);
+    std::fs::write(&cfg, serde_json::to_string(&part).unwrap()).unwrap();
+    let o = run(&["train", cfg.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("run-stn/model.json")).unwrap()).unwrap();
+    assert_eq!(model["config"]["stn_points"], 8, "{model}");
     // Real scans train the outlier stage beside the shapes, at their own density's radius; not the denoiser.
     let sample = repo().join("tests/data/sample_scan.laz");
     let mut scans = config.clone();

@@ -84,6 +84,9 @@ struct TrainConfig {
     /// the weights in a short run; inference uses those statistics).
     #[serde(default)]
     bn_momentum: Option<f64>,
+    /// Rows of each patch the quaternion STN reads (spread over the patch), overriding the preset's (all).
+    #[serde(default)]
+    stn_points: Option<usize>,
     /// Training settings.
     #[serde(default)]
     options: Option<TrainOptions>,
@@ -542,6 +545,16 @@ pub fn run(config_path: &Path, resume: bool, out_override: Option<PathBuf>) -> R
     };
     if let Some(m) = tc.bn_momentum {
         config.bn_momentum = m;
+    }
+    if let Some(m) = tc.stn_points {
+        if config.qstn.is_none() || !(2..=config.points).contains(&m) {
+            bail!(
+                "{}: stn_points {m} (the preset's STN reads 2 to {} rows of a patch)",
+                config_path.display(),
+                config.points
+            );
+        }
+        config.stn_points = Some(m);
     }
     let opts = tc.options.clone().unwrap_or_default();
     if config.stage == Stage::Denoise

@@ -11,7 +11,7 @@
 
 use candle_nn::Linear;
 
-use crate::pcpnet::{Config, Head, PcpNet, Pooling, Stage};
+use crate::pcpnet::{stn_rows, Config, Head, PcpNet, Pooling, Stage};
 use crate::Result;
 
 /// `y = x·Wᵀ + b` with `W` row-major `[cout, cin]`.
@@ -217,6 +217,9 @@ struct Scratch {
     fc_b: Vec<f32>,
     per_patch: Vec<f32>,
     per_patch_sc: Vec<f32>,
+    /// The rows the quaternion STN reads, and those rows.
+    picks: Vec<usize>,
+    stn_input: Vec<f32>,
 }
 
 fn pool(x: &[f32], patches: usize, n: usize, c: usize, pooling: Pooling, out: &mut Vec<f32>) {
@@ -382,9 +385,12 @@ impl Inference {
     pub fn flops_per_patch(&self) -> f64 {
         let n = self.config.points;
         let cl = self.local.last().map_or(3, Block::cout);
-        let transform = |s: &Stn, c: usize| s.flops(n) + 2.0 * (c * c * n) as f64;
-        let mut f = self.qstn.as_ref().map_or(0.0, |q| transform(q, 3));
-        f += blocks_flops(&self.local, n) + self.fstn.as_ref().map_or(0.0, |t| transform(t, cl));
+        let transform = |s: &Stn, reads: usize, c: usize| s.flops(reads) + 2.0 * (c * c * n) as f64;
+        let mut f = self
+            .qstn
+            .as_ref()
+            .map_or(0.0, |q| transform(q, self.config.stn_reads(), 3));
+        f += blocks_flops(&self.local, n) + self.fstn.as_ref().map_or(0.0, |t| transform(t, n, cl));
         f += blocks_flops(&self.global, n);
         let head_rows = self.rows();
         if let Some(sb) = &self.split {
@@ -434,8 +440,9 @@ impl Inference {
         out
     }
 
-    fn stn(&self, stn: &Stn, x: &[f32], cin: usize, s: &mut Scratch) -> Vec<f32> {
-        let (g, n) = (self.group, self.config.points);
+    /// The transform of each patch of the group from `n` rows of `cin` values per patch.
+    fn stn(&self, stn: &Stn, x: &[f32], n: usize, cin: usize, s: &mut Scratch) -> Vec<f32> {
+        let g = self.group;
         let rows = g * n;
         let mut a = std::mem::take(&mut s.a);
         let mut b = std::mem::take(&mut s.b);
@@ -471,7 +478,20 @@ impl Inference {
         s.x.clear();
         match &self.qstn {
             Some(q) => {
-                let mut quat = self.stn(q, input, 3, s);
+                let read = self.config.stn_reads();
+                let mut quat = if read < n {
+                    stn_rows(input, g, n, read, &mut s.picks);
+                    let mut rows = std::mem::take(&mut s.stn_input);
+                    rows.clear();
+                    for &r in &s.picks {
+                        rows.extend_from_slice(&input[r * 3..r * 3 + 3]);
+                    }
+                    let quat = self.stn(q, &rows, read, 3, s);
+                    s.stn_input = rows;
+                    quat
+                } else {
+                    self.stn(q, input, n, 3, s)
+                };
                 for p in 0..g {
                     quat[p * 4] += 1.0;
                     let r = rotation(&quat[p * 4..p * 4 + 4]);
@@ -505,7 +525,7 @@ impl Inference {
         s.b = b;
         s.tmp = tmp;
         if let Some(f) = &self.fstn {
-            let mut t = self.stn(f, &local, cl, s);
+            let mut t = self.stn(f, &local, n, cl, s);
             let mut moved = vec![0f32; rows * cl];
             for p in 0..g {
                 let m = &mut t[p * cl * cl..(p + 1) * cl * cl];

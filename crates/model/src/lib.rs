@@ -27,6 +27,7 @@ mod weights;
 pub use error::{Error, Result};
 pub use infer::{gemm_gflops, Inference};
 pub use pcpnet::{
-    fresh, init_weights, parameter_count, quaternion_to_rotation, Config, Head, Output, PcpNet, Pooling, Stage,
+    fresh, init_weights, parameter_count, quaternion_to_rotation, stn_rows, Config, Head, Output, PcpNet, Pooling,
+    Stage,
 };
 pub use weights::{ModelFile, TrainingInfo, FORMAT_VERSION};

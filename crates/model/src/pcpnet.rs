@@ -63,6 +63,9 @@ pub struct Config {
     pub points: usize,
     /// Quaternion STN: (per-point widths, FC widths), or `None` for no STN.
     pub qstn: Option<(Vec<usize>, Vec<usize>)>,
+    /// Rows of each patch the quaternion STN reads, spread over the patch ([`stn_rows`]); `None`: every row.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stn_points: Option<usize>,
     /// Feature STN on the first features: (per-point widths, FC widths).
     pub fstn: Option<(Vec<usize>, Vec<usize>)>,
     /// Per-point widths before the feature STN (the last is the per-point "local" feature).
@@ -88,6 +91,7 @@ impl Config {
             head,
             points: 500,
             qstn: Some((vec![64, 128, 1024], vec![512, 256])),
+            stn_points: None,
             fstn: Some((vec![64, 128, 1024], vec![512, 256])),
             local: vec![64, 64],
             global: vec![64, 128, 1024],
@@ -105,6 +109,7 @@ impl Config {
             head,
             points: 128,
             qstn: Some((vec![32, 64, 128], vec![64])),
+            stn_points: None,
             fstn: None,
             local: vec![32, 32],
             global: vec![64, 128],
@@ -122,6 +127,7 @@ impl Config {
             head,
             points: 16,
             qstn: Some((vec![8, 16], vec![8])),
+            stn_points: None,
             fstn: Some((vec![8], vec![8])),
             local: vec![8],
             global: vec![16],
@@ -129,6 +135,11 @@ impl Config {
             pooling: Pooling::Max,
             bn_momentum: 0.01,
         }
+    }
+
+    /// Rows of a patch the quaternion STN reads: [`Self::stn_points`] within 2..=N, or N.
+    pub fn stn_reads(&self) -> usize {
+        self.stn_points.map_or(self.points, |m| m.clamp(2, self.points.max(2)))
     }
 
     /// Outputs per prediction.
@@ -452,6 +463,31 @@ impl Stn {
     }
 }
 
+/// The rows the quaternion STN reads of each of `patches` patches of `n` xyz rows (`xyz`, `[patches, n, 3]`), `m`
+/// per patch (2 ≤ m < n), as row indices into the `patches × n` rows: spread evenly over the patch's real rows
+/// (those up to its last non-zero one: padding is zero rows at the end), the last of them a padding row where
+/// the patch has one, so that the pooling sees what it sees over the whole patch. A patch of fewer than `m` real
+/// rows is read from its first `m` rows.
+pub fn stn_rows(xyz: &[f32], patches: usize, n: usize, m: usize, picks: &mut Vec<usize>) {
+    picks.clear();
+    for p in 0..patches {
+        let rows = &xyz[p * n * 3..(p + 1) * n * 3];
+        let real = rows
+            .chunks_exact(3)
+            .rposition(|r| r.iter().any(|&v| v != 0.0))
+            .map_or(0, |i| i + 1);
+        if real <= m {
+            picks.extend((0..m).map(|i| p * n + i.min(n - 1)));
+            continue;
+        }
+        let spread = if real < n { m - 1 } else { m };
+        picks.extend((0..spread).map(|i| p * n + i * real / spread));
+        if spread < m {
+            picks.push(p * n + n - 1);
+        }
+    }
+}
+
 /// Rotation matrices `[B, 3, 3]` of quaternions `[B, 4]` (w, x, y, z), with s = 2/|q|² (no normalisation needed).
 pub fn quaternion_to_rotation(q: &Tensor) -> Result<Tensor> {
     let c = |i: usize| q.narrow(1, i, 1);
@@ -622,7 +658,17 @@ impl PcpNet {
         let (x, rotation) = match &self.qstn {
             Some(stn) => {
                 let identity = Tensor::new(&[1f32, 0., 0., 0.], dev)?.unsqueeze(0)?;
-                let q = stn.forward_t(&rows, b, mode)?.broadcast_add(&identity)?;
+                let read = self.config.stn_reads();
+                let q = if read < n {
+                    let mut picks = Vec::new();
+                    stn_rows(&patches.flatten_all()?.to_vec1::<f32>()?, b, n, read, &mut picks);
+                    let picks: Vec<u32> = picks.iter().map(|&i| i as u32).collect();
+                    let idx = Tensor::from_vec(picks, b * read, dev)?;
+                    stn.forward_t(&rows.index_select(&idx, 0)?, b, mode)?
+                } else {
+                    stn.forward_t(&rows, b, mode)?
+                };
+                let q = q.broadcast_add(&identity)?;
                 let r = quaternion_to_rotation(&q)?;
                 (patches.matmul(&r)?, r)
             }

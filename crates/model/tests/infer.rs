@@ -115,3 +115,55 @@ fn gemm_reports_a_finite_positive_rate() {
     let r = pointclean_model::gemm_gflops(32, 64, 1, 2);
     assert!(r.is_finite() && r > 0.0, "{r}");
 }
+
+#[test]
+fn the_stn_reads_rows_spread_over_the_real_ones_and_one_padding_row() {
+    let (n, m) = (8, 4);
+    // Patch 0 full, patch 1 with 6 real rows (2 padding), patch 2 with 3 real rows.
+    let mut xyz = vec![0.5f32; 3 * n * 3];
+    for p in [(1, 6), (2, 3)] {
+        xyz[(p.0 * n + p.1) * 3..(p.0 + 1) * n * 3].fill(0.0);
+    }
+    let mut picks = Vec::new();
+    pointclean_model::stn_rows(&xyz, 3, n, m, &mut picks);
+    assert_eq!(picks[..4], [0, 2, 4, 6], "full: every other row");
+    assert_eq!(
+        picks[4..8],
+        [8, 10, 12, 15],
+        "3 spread over 6 real rows, then a padding row"
+    );
+    assert_eq!(
+        picks[8..],
+        [16, 17, 18, 19],
+        "few real rows: the first m (a padding row among them)"
+    );
+}
+
+/// The shipped denoiser, its STN reading `stn_points` rows.
+fn shipped_denoiser(stn_points: Option<usize>) -> pointclean_model::PcpNet {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipeline/models/default");
+    let mut json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("denoise.json")).unwrap()).unwrap();
+    json["config"]["stn_points"] = serde_json::json!(stn_points);
+    let weights = std::fs::read(dir.join("denoise.safetensors")).unwrap();
+    let bytes = serde_json::to_vec(&json).unwrap();
+    pointclean_model::ModelFile::from_bytes(&bytes, weights, &Device::Cpu)
+        .unwrap()
+        .0
+}
+
+#[test]
+fn an_stn_reading_part_of_the_patch_matches_candle_and_changes_the_prediction() {
+    let (b, n) = (40, 128);
+    let x = patches(b, n, 13);
+    let part = shipped_denoiser(Some(32));
+    let (worst, scale) = difference(&part, &x, b, 2);
+    assert!(worst <= 1e-4 * scale, "STN on 32 rows: differs by {worst}");
+    let all = Inference::new(&shipped_denoiser(None)).unwrap().predict(&x, b, 2);
+    let some = Inference::new(&part).unwrap().predict(&x, b, 2);
+    let moved = all.iter().zip(&some).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    assert!(moved > 1e-3, "reading 32 rows changes the rotation: {moved}");
+    let flops = |net: &pointclean_model::PcpNet| Inference::new(net).unwrap().flops_per_patch();
+    // The STN's point blocks 3 → 32 → 64 → 128 cost 2 × 42,176 per row read.
+    assert_eq!(flops(&shipped_denoiser(None)) - flops(&part), 2.0 * 42_176.0 * 96.0);
+}

@@ -466,8 +466,8 @@ impl Stn {
 /// The rows the quaternion STN reads of each of `patches` patches of `n` xyz rows (`xyz`, `[patches, n, 3]`), `m`
 /// per patch (2 ≤ m < n), as row indices into the `patches × n` rows: spread evenly over the patch's real rows
 /// (those up to its last non-zero one: padding is zero rows at the end), the last of them a padding row where
-/// the patch has one, so that the pooling sees what it sees over the whole patch. A patch of fewer than `m` real
-/// rows is read from its first `m` rows.
+/// the patch has one, so that the pooling sees what it sees over the whole patch. A patch of at most `m` real rows
+/// is read from its first `m` rows (all of its real rows, and padding).
 pub fn stn_rows(xyz: &[f32], patches: usize, n: usize, m: usize, picks: &mut Vec<usize>) {
     picks.clear();
     for p in 0..patches {

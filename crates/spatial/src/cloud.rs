@@ -22,7 +22,12 @@ pub struct Cloud {
 
 /// The distance every exact query measures, in `f64`.
 pub(crate) fn exact_dist(a: &[f64; 3], q: &[f64; 3]) -> f64 {
-    ((a[0] - q[0]).powi(2) + (a[1] - q[1]).powi(2) + (a[2] - q[2]).powi(2)).sqrt()
+    exact_dist2(a, q).sqrt()
+}
+
+/// The square whose root is [`exact_dist`].
+pub(crate) fn exact_dist2(a: &[f64; 3], q: &[f64; 3]) -> f64 {
+    (a[0] - q[0]).powi(2) + (a[1] - q[1]).powi(2) + (a[2] - q[2]).powi(2)
 }
 
 /// A neighbour found by an exact query: position in the cloud and distance (not squared).

@@ -4,8 +4,9 @@
 //! answers.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
-use crate::cloud::{exact_dist, Cloud, Near};
+use crate::cloud::{exact_dist2, Cloud, Near};
 use crate::neighbours::Neighbour;
 
 /// Cells per axis at most (the packed key's 21 bits, less the block's reach).
@@ -16,6 +17,10 @@ const PROBES: usize = 64;
 
 /// The cell side over the probes' median k-th distance: the block then holds the k nearest of most queries.
 const CELL_OVER_KTH: f64 = 1.25;
+
+/// A query first gathers the block's points within this many typical k-th distances (a sixth of the block's
+/// area on a surface, less in a volume): where those hold its answer, the rest are never sorted or selected.
+const GATHER_OVER_KTH: f64 = 1.5;
 
 /// The buffers of a k-nearest query ([`Cloud::knn`]'s `scratch` and `out`), kept across a loop's queries.
 pub type KnnScratch = (Vec<Neighbour<f32>>, Vec<Near>);
@@ -30,10 +35,12 @@ pub struct KnnGrid<'a> {
 struct Cells {
     lo: [f64; 3],
     side: f64,
+    /// The probes' median k-th distance.
+    kth: f64,
     /// How far a point's cell can be off its coordinates by rounding, in file units.
     margin: f64,
     /// Cell key → range of `order`.
-    ranges: HashMap<u64, (u32, u32)>,
+    ranges: HashMap<u64, (u32, u32), BuildHasherDefault<KeyHasher>>,
     /// Point indices by cell, and their coordinates.
     order: Vec<u32>,
     xyz: Vec<[f64; 3]>,
@@ -93,6 +100,7 @@ impl Cells {
             .collect();
         kth.sort_by(f64::total_cmp);
         let side = kth[PROBES / 2] * CELL_OVER_KTH;
+        let kth = kth[PROBES / 2];
         let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
         for p in xyz {
             if !p.iter().all(|v| v.is_finite()) {
@@ -111,8 +119,9 @@ impl Cells {
         let mut cells = Cells {
             lo,
             side,
+            kth,
             margin: 1e-9 * (reach + side),
-            ranges: HashMap::new(),
+            ranges: HashMap::default(),
             order: (0..n as u32).collect(),
             xyz: Vec::with_capacity(n),
         };
@@ -141,6 +150,8 @@ impl Cells {
     }
 
     /// The answer from the block of cells around `q`, into `out`; `false` where the block does not settle it.
+    /// The block's points within [`GATHER_OVER_KTH`] typical k-th distances are tried first, then all of them
+    /// (within the cap): the answer is the same.
     fn knn(&self, cloud: &Cloud, q: &[f64; 3], k: usize, cap: Option<f64>, out: &mut Vec<Near>) -> bool {
         let c = self.cell(q);
         if c.iter().any(|&v| !(0..MAX_CELLS as i64).contains(&v)) || k == 0 {
@@ -155,6 +166,62 @@ impl Cells {
             })
             .fold(f64::INFINITY, f64::min)
             - self.margin;
+        let all = cap.unwrap_or(f64::INFINITY);
+        let first = GATHER_OVER_KTH * self.kth;
+        if first < all {
+            if let Some(settled) = self.answer(cloud, c, q, k, cap, covered, first, out) {
+                return settled;
+            }
+        }
+        self.answer(cloud, c, q, k, cap, covered, all, out) == Some(true)
+    }
+
+    /// The answer from the block's points within `limit` (at most the cap): `Some(true)` with it in `out`,
+    /// `Some(false)` where the block cannot settle the query, `None` where points beyond `limit` may decide it.
+    #[allow(clippy::too_many_arguments)]
+    fn answer(
+        &self,
+        cloud: &Cloud,
+        c: [i64; 3],
+        q: &[f64; 3],
+        k: usize,
+        cap: Option<f64>,
+        covered: f64,
+        limit: f64,
+        out: &mut Vec<Near>,
+    ) -> Option<bool> {
+        self.gather(c, q, limit, out);
+        let partial = limit < cap.unwrap_or(f64::INFINITY);
+        let bound = match cap {
+            // Every point within the cap is in the block: the k nearest of those are the answer (of those
+            // within `limit`, where at least k are).
+            Some(cap) if cap < covered => {
+                if partial && out.len() < k {
+                    return None;
+                }
+                cap
+            }
+            _ => {
+                let inside = out.iter().filter(|m| m.dist < covered).count();
+                if inside < k {
+                    return if partial { None } else { Some(false) };
+                }
+                let (_, kth, _) = out.select_nth_unstable_by(k - 1, |a, b| a.dist.total_cmp(&b.dist));
+                // Every point as near as the k-th is in the block (ties with it included), and within `limit`.
+                let dk = kth.dist;
+                cap.map_or(dk, |c| c.min(dk))
+            }
+        };
+        out.retain(|m| m.dist <= bound);
+        cloud.order(out);
+        out.truncate(k);
+        Some(true)
+    }
+
+    /// The points of the block around cell `c` within `limit` of `q`, with their exact distances, into `out`.
+    fn gather(&self, c: [i64; 3], q: &[f64; 3], limit: f64, out: &mut Vec<Near>) {
+        // A squared distance above this has a root above `limit` (the root is computed only below it).
+        let limit2 = limit * limit * (1.0 + 1e-12);
         out.clear();
         for dz in -1..=1 {
             for dy in -1..=1 {
@@ -163,31 +230,41 @@ impl Cells {
                         continue;
                     };
                     for j in s as usize..e as usize {
-                        out.push(Near {
-                            index: self.order[j],
-                            dist: exact_dist(q, &self.xyz[j]),
-                        });
+                        let d2 = exact_dist2(q, &self.xyz[j]);
+                        if d2 <= limit2 {
+                            let dist = d2.sqrt();
+                            if dist <= limit {
+                                out.push(Near {
+                                    index: self.order[j],
+                                    dist,
+                                });
+                            }
+                        }
                     }
                 }
             }
         }
-        let bound = match cap {
-            // Every point within the cap is in the block: the k nearest of those are the answer.
-            Some(cap) if cap < covered => cap,
-            _ => {
-                let inside = out.iter().filter(|m| m.dist < covered).count();
-                if inside < k {
-                    return false;
-                }
-                let (_, kth, _) = out.select_nth_unstable_by(k - 1, |a, b| a.dist.total_cmp(&b.dist));
-                // Every point as near as the k-th is in the block (ties with it included).
-                let dk = kth.dist;
-                cap.map_or(dk, |c| c.min(dk))
-            }
-        };
-        out.retain(|m| m.dist <= bound);
-        cloud.order(out);
-        out.truncate(k);
-        true
+    }
+}
+
+/// The hash of a packed cell key: one multiply and a fold, where the standard one (SipHash, made to resist
+/// crafted keys) cost a third of a query's time over its 27 cells.
+#[derive(Default)]
+struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(self.0 ^ u64::from(b));
+        }
+    }
+
+    fn write_u64(&mut self, key: u64) {
+        let h = (self.0 ^ key).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        self.0 = h ^ (h >> 32);
+    }
+
+    fn finish(&self) -> u64 {
+        self.0
     }
 }

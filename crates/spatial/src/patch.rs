@@ -88,7 +88,8 @@ pub fn patch_rng(seed: u64, original: u64) -> SplitMix64 {
 struct Scratch {
     tree: Vec<crate::neighbours::Neighbour<f32>>,
     near: Vec<Near>,
-    order: Vec<u32>,
+    /// Candidates as (original index, cloud position): sorted by a key they carry, not one looked up.
+    order: Vec<(u64, u32)>,
 }
 
 impl Cloud {
@@ -201,8 +202,9 @@ impl Cloud {
         let original = self.original();
         // Candidates in original-index order, so that the draw does not depend on positions in this cloud.
         s.order.clear();
-        s.order.extend(s.near.iter().map(|m| m.index));
-        s.order.sort_unstable_by_key(|&i| original[i as usize]);
+        s.order
+            .extend(s.near.iter().map(|m| (original[m.index as usize], m.index)));
+        s.order.sort_unstable_by_key(|&(o, _)| o);
         if s.order.len() > n {
             // Selection sampling (Knuth's algorithm S): a uniform sample of n without replacement, in one pass,
             // keeping the candidates' order.
@@ -221,7 +223,7 @@ impl Cloud {
             s.order.truncate(n);
         }
         let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
-        for (row, &m) in s.order.iter().enumerate() {
+        for (row, &(_, m)) in s.order.iter().enumerate() {
             let p = self.xyz()[m as usize];
             for k in 0..3 {
                 xyz[row * 3 + k] = ((p[k] - c[k]) * inv) as f32;

@@ -5,6 +5,9 @@
 //! decided on the original `f64` coordinates, ties broken by *original* point index. A point therefore gets the same
 //! neighbours whatever tile it is loaded in and whatever else the tile holds beyond its neighbourhood.
 
+use std::sync::OnceLock;
+
+use crate::grid::Cells;
 use crate::neighbours::{Neighbour, PointIndex};
 
 /// Candidates beyond k that [`Cloud::knn`] asks the tree for, so that the exact order rarely needs a second search.
@@ -18,6 +21,8 @@ pub struct Cloud {
     index: PointIndex<f32>,
     /// Upper bound on the difference between a local `f32` distance and the exact one.
     slack: f64,
+    /// The grid ball patches are cut from, sized by the first cut ([`Cloud::ball_cells`]).
+    balls: OnceLock<Option<Cells>>,
 }
 
 /// The distance every exact query measures, in `f64`.
@@ -69,7 +74,15 @@ impl Cloud {
             original,
             origin,
             slack,
+            balls: OnceLock::new(),
         }
+    }
+
+    /// The grid of cells as wide as `radius` that ball queries up to it read (built on the first call: a later
+    /// call's `radius` does not resize it, and balls wider than its cells go to the tree); `None` for a cloud
+    /// too small or too spread for one.
+    pub(crate) fn ball_cells(&self, radius: f64) -> Option<&Cells> {
+        self.balls.get_or_init(|| Cells::for_balls(self, radius)).as_ref()
     }
 
     /// Number of points.

@@ -22,6 +22,9 @@ const CELL_OVER_KTH: f64 = 1.25;
 /// area on a surface, less in a volume): where those hold its answer, the rest are never sorted or selected.
 const GATHER_OVER_KTH: f64 = 1.5;
 
+/// Clouds of fewer points cut their ball patches from the tree alone (a grid would not pay for itself).
+const BALL_GRID_POINTS: usize = 4096;
+
 /// The buffers of a k-nearest query ([`Cloud::knn`]'s `scratch` and `out`), kept across a loop's queries.
 pub type KnnScratch = (Vec<Neighbour<f32>>, Vec<Near>);
 
@@ -32,7 +35,7 @@ pub struct KnnGrid<'a> {
     cells: Option<Cells>,
 }
 
-struct Cells {
+pub(crate) struct Cells {
     lo: [f64; 3],
     side: f64,
     /// The probes' median k-th distance.
@@ -99,8 +102,14 @@ impl Cells {
             })
             .collect();
         kth.sort_by(f64::total_cmp);
-        let side = kth[PROBES / 2] * CELL_OVER_KTH;
         let kth = kth[PROBES / 2];
+        Cells::with_side(cloud, kth * CELL_OVER_KTH, kth)
+    }
+
+    /// Cells of side `side` over the cloud's points (`kth`: the typical k-th distance a query gathers within
+    /// first); `None` where the side or the points' extent does not make a grid.
+    fn with_side(cloud: &Cloud, side: f64, kth: f64) -> Option<Cells> {
+        let (xyz, n) = (cloud.xyz(), cloud.len());
         let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
         for p in xyz {
             if !p.iter().all(|v| v.is_finite()) {
@@ -112,7 +121,7 @@ impl Cells {
             }
         }
         let fits = (0..3).all(|a| ((hi[a] - lo[a]) / side) < MAX_CELLS);
-        if !(side > 0.0 && side.is_finite() && fits) {
+        if !(n > 0 && side > 0.0 && side.is_finite() && fits) {
             return None;
         }
         let reach = (0..3).fold(0f64, |m, a| m.max(lo[a].abs()).max(hi[a].abs()));
@@ -139,6 +148,42 @@ impl Cells {
         Some(cells)
     }
 
+    /// Cells as wide as `radius` for the ball queries of radius up to it ([`Cloud::ball_patches`]).
+    pub(crate) fn for_balls(cloud: &Cloud, radius: f64) -> Option<Cells> {
+        if cloud.len() < BALL_GRID_POINTS {
+            return None;
+        }
+        Cells::with_side(cloud, radius, radius)
+    }
+
+    /// Every point within `radius` of `q` (exact, in no particular order) into `out`, where the block around
+    /// `q`'s cell holds the whole ball; `false` otherwise (the tree answers).
+    pub(crate) fn ball(&self, q: &[f64; 3], radius: f64, out: &mut Vec<Near>) -> bool {
+        let c = self.cell(q);
+        if c.iter().any(|&v| !(0..MAX_CELLS as i64).contains(&v)) {
+            return false;
+        }
+        // NaN radii included: only a ball the block holds is answered here.
+        let held = radius < self.covered(c, q);
+        if !held {
+            return false;
+        }
+        self.gather(c, q, radius, out);
+        true
+    }
+
+    /// How far from `q` (in cell `c`) every point outside the block around `c` lies, at least.
+    fn covered(&self, c: [i64; 3], q: &[f64; 3]) -> f64 {
+        (0..3)
+            .map(|a| {
+                let low = self.lo[a] + (c[a] - 1) as f64 * self.side;
+                let high = self.lo[a] + (c[a] + 2) as f64 * self.side;
+                (q[a] - low).min(high - q[a])
+            })
+            .fold(f64::INFINITY, f64::min)
+            - self.margin
+    }
+
     fn cell(&self, p: &[f64; 3]) -> [i64; 3] {
         [0, 1, 2].map(|a| ((p[a] - self.lo[a]) / self.side).floor() as i64)
     }
@@ -158,14 +203,7 @@ impl Cells {
             return false;
         }
         // Every point outside the block is at least this far from `q`.
-        let covered = (0..3)
-            .map(|a| {
-                let low = self.lo[a] + (c[a] - 1) as f64 * self.side;
-                let high = self.lo[a] + (c[a] + 2) as f64 * self.side;
-                (q[a] - low).min(high - q[a])
-            })
-            .fold(f64::INFINITY, f64::min)
-            - self.margin;
+        let covered = self.covered(c, q);
         let all = cap.unwrap_or(f64::INFINITY);
         let first = GATHER_OVER_KTH * self.kth;
         if first < all {

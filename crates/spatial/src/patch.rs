@@ -7,6 +7,7 @@
 //! distance.
 
 use crate::cloud::{Cloud, Near};
+use crate::grid::Cells;
 use crate::rng::SplitMix64;
 
 /// What region a patch covers.
@@ -100,7 +101,9 @@ impl Cloud {
     }
 
     /// [`patches`](Self::patches) in balls of their own radii: the patch around `centres[j]` holds the points
-    /// within `radii[j]` (file units) and is scaled by it; `options.shape` is not read.
+    /// within `radii[j]` (file units) and is scaled by it. `options.shape`, a ball, is the widest radius the
+    /// caller asks of this cloud: the cells ball queries read are sized to it (a wider one is searched in the
+    /// tree, with the same answer).
     ///
     /// # Panics
     /// If `radii` and `centres` differ in length.
@@ -127,6 +130,10 @@ impl Cloud {
         batch: &mut PatchBatch,
     ) {
         let n = options.points;
+        let cells = match options.shape {
+            PatchShape::Ball { radius } => self.ball_cells(radius),
+            PatchShape::Knn { .. } => None,
+        };
         batch.reset(n, centres.len());
         batch.centres.extend_from_slice(centres);
         let threads = threads.clamp(1, centres.len().max(1));
@@ -146,6 +153,7 @@ impl Cloud {
                     let (count, sc) = self.patch(
                         c,
                         &o,
+                        cells,
                         &mut s,
                         &mut xyz[j * n * 3..(j + 1) * n * 3],
                         &mut members[j * n..(j + 1) * n],
@@ -183,6 +191,7 @@ impl Cloud {
         &self,
         centre: u32,
         o: &PatchOptions,
+        cells: Option<&Cells>,
         s: &mut Scratch,
         xyz: &mut [f32],
         members: &mut [u32],
@@ -191,7 +200,9 @@ impl Cloud {
         let c = self.xyz()[centre as usize];
         let scale = match o.shape {
             PatchShape::Ball { radius } => {
-                self.ball_unordered(&c, radius, &mut s.tree, &mut s.near);
+                if !cells.is_some_and(|g| g.ball(&c, radius, &mut s.near)) {
+                    self.ball_unordered(&c, radius, &mut s.tree, &mut s.near);
+                }
                 radius
             }
             PatchShape::Knn { k } => {

@@ -251,6 +251,66 @@ fn ball_patches_cut_each_patch_at_its_own_radius() {
     }
 }
 
+/// A large cloud cuts its ball patches from a grid (a small one from the tree alone): each patch is the one the
+/// centre's neighbourhood alone, as a small cloud, gives, at LIDAR offsets with duplicates and lattice ties, for
+/// balls narrower than the grid's cells and wider (those go to the tree).
+#[test]
+fn ball_patches_from_the_grid_are_those_of_the_neighbourhood_alone() {
+    let xyz: Vec<[f64; 3]> = cloud(20_000, 4, [0.0; 3])
+        .iter()
+        .map(|p| [512_345.0 + p[0] * 0.5, 4_101_234.0 + p[1] * 0.5, 210.0 + p[2] * 0.05])
+        .collect();
+    let orig: Vec<u64> = (0..xyz.len() as u64).map(|i| (i * 7_919) % 20_011).collect();
+    let big = Cloud::new(xyz.clone(), orig.clone());
+    let r = 0.12;
+    let n = 32;
+    let opts = PatchOptions {
+        points: n,
+        shape: PatchShape::Ball { radius: r },
+        seed: 3,
+    };
+    let centres: Vec<u32> = (0..xyz.len() as u32).step_by(61).collect();
+    let radii: Vec<f64> = (0..centres.len()).map(|j| r * [0.4, 0.7, 1.0, 1.3][j % 4]).collect();
+    let mut b = PatchBatch::default();
+    big.ball_patches(&centres, &radii, &opts, 2, &mut b);
+    let (mut sub, mut pad) = (0, 0);
+    for (j, &c) in centres.iter().enumerate() {
+        let near: Vec<usize> = (0..xyz.len())
+            .filter(|&i| {
+                (0..3)
+                    .map(|k| (xyz[i][k] - xyz[c as usize][k]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+                    <= 2.0 * r
+            })
+            .collect();
+        assert!(near.len() < 4096, "the neighbourhood should be a small cloud");
+        let small = Cloud::new(
+            near.iter().map(|&i| xyz[i]).collect(),
+            near.iter().map(|&i| orig[i]).collect(),
+        );
+        let at = near.iter().position(|&i| i == c as usize).unwrap() as u32;
+        let mut one = PatchBatch::default();
+        small.ball_patches(&[at], &radii[j..=j], &opts, 1, &mut one);
+        let named = |batch: &PatchBatch, p: usize, origin: &dyn Fn(u32) -> u64| -> Vec<Option<u64>> {
+            batch.members[p * n..(p + 1) * n]
+                .iter()
+                .map(|&m| (m != PADDING).then(|| origin(m)))
+                .collect()
+        };
+        assert_eq!(
+            named(&b, j, &|m| orig[m as usize]),
+            named(&one, 0, &|m| orig[near[m as usize]]),
+            "centre {c}, radius {}",
+            radii[j]
+        );
+        assert_eq!(&b.xyz[j * n * 3..(j + 1) * n * 3], &one.xyz[..], "centre {c}");
+        sub += (b.counts[j] as usize == n) as usize;
+        pad += ((b.counts[j] as usize) < n) as usize;
+    }
+    assert!(sub > 10 && pad > 10, "subsampled {sub}, padded {pad}");
+}
+
 fn random_points(n: usize, seed: u64, span: f64, offset: [f64; 3]) -> Vec<[f64; 3]> {
     let mut r = SplitMix64::new(seed);
     (0..n)

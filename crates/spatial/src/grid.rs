@@ -1,7 +1,7 @@
 //! A uniform grid over a [`Cloud`] for the many k-nearest queries of one k that a tile makes (its inflation
 //! lists, its far noise fits): each query reads the 3 × 3 × 3 cells around it, and where those settle the
 //! answer, it is [`Cloud::knn`]'s, bit for bit, at a fraction of a tree search's cost; elsewhere the tree
-//! answers.
+//! answers. The same cells, as wide as the patch radius, answer a cloud's ball patches ([`Cloud::ball_cells`]).
 
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -18,8 +18,8 @@ const PROBES: usize = 64;
 /// The cell side over the probes' median k-th distance: the block then holds the k nearest of most queries.
 const CELL_OVER_KTH: f64 = 1.25;
 
-/// A query first gathers the block's points within this many typical k-th distances (a sixth of the block's
-/// area on a surface, less in a volume): where those hold its answer, the rest are never sorted or selected.
+/// A query first gathers the block's points within this many typical k-th distances (half the block's area on
+/// a surface, a quarter of its volume): where those hold its answer, the rest are never selected or sorted.
 const GATHER_OVER_KTH: f64 = 1.5;
 
 /// Clouds of fewer points cut their ball patches from the tree alone (a grid would not pay for itself).
@@ -285,8 +285,8 @@ impl Cells {
     }
 }
 
-/// The hash of a packed cell key: one multiply and a fold, where the standard one (SipHash, made to resist
-/// crafted keys) cost a third of a query's time over its 27 cells.
+/// The hash of a packed cell key, looked up 27 times a query: one multiply and a fold (the standard SipHash is
+/// made to resist crafted keys, which cell keys are not).
 #[derive(Default)]
 struct KeyHasher(u64);
 

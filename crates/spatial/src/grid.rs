@@ -33,13 +33,13 @@ pub struct KnnGrid<'a> {
     cloud: &'a Cloud,
     /// `None`: no grid (too few points, a degenerate or too wide extent); every query goes to the tree.
     cells: Option<Cells>,
+    /// How far a query first gathers: [`GATHER_OVER_KTH`] times the probes' median k-th distance.
+    first: f64,
 }
 
 pub(crate) struct Cells {
     lo: [f64; 3],
     side: f64,
-    /// The probes' median k-th distance.
-    kth: f64,
     /// How far a point's cell can be off its coordinates by rounding, in file units.
     margin: f64,
     /// Cell key → range of `order`.
@@ -52,10 +52,11 @@ pub(crate) struct Cells {
 impl<'a> KnnGrid<'a> {
     /// A grid over `cloud` for queries of about `k` neighbours.
     pub fn new(cloud: &'a Cloud, k: usize) -> KnnGrid<'a> {
-        KnnGrid {
-            cloud,
-            cells: Cells::over(cloud, k),
-        }
+        let (cells, first) = match Cells::over(cloud, k) {
+            Some((cells, kth)) => (Some(cells), GATHER_OVER_KTH * kth),
+            None => (None, f64::INFINITY),
+        };
+        KnnGrid { cloud, cells, first }
     }
 
     /// The cloud it was built over.
@@ -68,7 +69,7 @@ impl<'a> KnnGrid<'a> {
         let mut out = Vec::new();
         self.cells
             .as_ref()
-            .is_some_and(|c| c.knn(self.cloud, q, k, cap, &mut out))
+            .is_some_and(|c| c.knn(self.cloud, q, k, cap, self.first, &mut out))
     }
 
     /// What [`Cloud::knn`] gives for the same arguments, exactly.
@@ -80,7 +81,10 @@ impl<'a> KnnGrid<'a> {
         scratch: &mut Vec<Neighbour<f32>>,
         out: &mut Vec<Near>,
     ) {
-        let settled = self.cells.as_ref().is_some_and(|c| c.knn(self.cloud, q, k, cap, out));
+        let settled = self
+            .cells
+            .as_ref()
+            .is_some_and(|c| c.knn(self.cloud, q, k, cap, self.first, out));
         if !settled {
             self.cloud.knn(q, k, cap, scratch, out);
         }
@@ -88,7 +92,8 @@ impl<'a> KnnGrid<'a> {
 }
 
 impl Cells {
-    fn over(cloud: &Cloud, k: usize) -> Option<Cells> {
+    /// Cells for `k`-nearest queries, and the probes' median k-th distance.
+    fn over(cloud: &Cloud, k: usize) -> Option<(Cells, f64)> {
         let n = cloud.len();
         if k == 0 || n < 2 * k.max(PROBES) {
             return None;
@@ -103,12 +108,12 @@ impl Cells {
             .collect();
         kth.sort_by(f64::total_cmp);
         let kth = kth[PROBES / 2];
-        Cells::with_side(cloud, kth * CELL_OVER_KTH, kth)
+        Cells::with_side(cloud, kth * CELL_OVER_KTH).map(|cells| (cells, kth))
     }
 
-    /// Cells of side `side` over the cloud's points (`kth`: the typical k-th distance a query gathers within
-    /// first); `None` where the side or the points' extent does not make a grid.
-    fn with_side(cloud: &Cloud, side: f64, kth: f64) -> Option<Cells> {
+    /// Cells of side `side` over the cloud's points; `None` where the side or the points' extent does not make a
+    /// grid.
+    fn with_side(cloud: &Cloud, side: f64) -> Option<Cells> {
         let (xyz, n) = (cloud.xyz(), cloud.len());
         let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
         for p in xyz {
@@ -128,7 +133,6 @@ impl Cells {
         let mut cells = Cells {
             lo,
             side,
-            kth,
             margin: 1e-9 * (reach + side),
             ranges: HashMap::default(),
             order: (0..n as u32).collect(),
@@ -153,16 +157,15 @@ impl Cells {
         if cloud.len() < BALL_GRID_POINTS {
             return None;
         }
-        Cells::with_side(cloud, radius, radius)
+        Cells::with_side(cloud, radius)
     }
 
     /// Every point within `radius` of `q` (exact, in no particular order) into `out`, where the block around
     /// `q`'s cell holds the whole ball; `false` otherwise (the tree answers).
     pub(crate) fn ball(&self, q: &[f64; 3], radius: f64, out: &mut Vec<Near>) -> bool {
-        let c = self.cell(q);
-        if c.iter().any(|&v| !(0..MAX_CELLS as i64).contains(&v)) {
+        let Some(c) = self.block_cell(q) else {
             return false;
-        }
+        };
         // NaN radii included: only a ball the block holds is answered here.
         let held = radius < self.covered(c, q);
         if !held {
@@ -184,6 +187,12 @@ impl Cells {
             - self.margin
     }
 
+    /// `q`'s cell, where it lies within the grid's key range.
+    fn block_cell(&self, q: &[f64; 3]) -> Option<[i64; 3]> {
+        let c = self.cell(q);
+        c.iter().all(|&v| (0..MAX_CELLS as i64).contains(&v)).then_some(c)
+    }
+
     fn cell(&self, p: &[f64; 3]) -> [i64; 3] {
         [0, 1, 2].map(|a| ((p[a] - self.lo[a]) / self.side).floor() as i64)
     }
@@ -195,17 +204,15 @@ impl Cells {
     }
 
     /// The answer from the block of cells around `q`, into `out`; `false` where the block does not settle it.
-    /// The block's points within [`GATHER_OVER_KTH`] typical k-th distances are tried first, then all of them
+    /// The block's points within `first` (the grid's typical first gather) are tried first, then all of them
     /// (within the cap): the answer is the same.
-    fn knn(&self, cloud: &Cloud, q: &[f64; 3], k: usize, cap: Option<f64>, out: &mut Vec<Near>) -> bool {
-        let c = self.cell(q);
-        if c.iter().any(|&v| !(0..MAX_CELLS as i64).contains(&v)) || k == 0 {
+    fn knn(&self, cloud: &Cloud, q: &[f64; 3], k: usize, cap: Option<f64>, first: f64, out: &mut Vec<Near>) -> bool {
+        let Some(c) = self.block_cell(q).filter(|_| k > 0) else {
             return false;
-        }
+        };
         // Every point outside the block is at least this far from `q`.
         let covered = self.covered(c, q);
         let all = cap.unwrap_or(f64::INFINITY);
-        let first = GATHER_OVER_KTH * self.kth;
         if first < all {
             if let Some(settled) = self.answer(cloud, c, q, k, cap, covered, first, out) {
                 return settled;

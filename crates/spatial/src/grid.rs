@@ -31,10 +31,9 @@ pub type KnnScratch = (Vec<Neighbour<f32>>, Vec<Near>);
 /// A grid over a cloud's points, sized for `k`-nearest queries.
 pub struct KnnGrid<'a> {
     cloud: &'a Cloud,
-    /// `None`: no grid (too few points, a degenerate or too wide extent); every query goes to the tree.
-    cells: Option<Cells>,
-    /// How far a query first gathers: [`GATHER_OVER_KTH`] times the probes' median k-th distance.
-    first: f64,
+    /// The cells and how far a query first gathers in them ([`GATHER_OVER_KTH`] times the probes' median k-th
+    /// distance); `None`: no grid (too few points, a degenerate or too wide extent), every query goes to the tree.
+    cells: Option<(Cells, f64)>,
 }
 
 pub(crate) struct Cells {
@@ -52,11 +51,8 @@ pub(crate) struct Cells {
 impl<'a> KnnGrid<'a> {
     /// A grid over `cloud` for queries of about `k` neighbours.
     pub fn new(cloud: &'a Cloud, k: usize) -> KnnGrid<'a> {
-        let (cells, first) = match Cells::over(cloud, k) {
-            Some((cells, kth)) => (Some(cells), GATHER_OVER_KTH * kth),
-            None => (None, f64::INFINITY),
-        };
-        KnnGrid { cloud, cells, first }
+        let cells = Cells::over(cloud, k).map(|(cells, kth)| (cells, GATHER_OVER_KTH * kth));
+        KnnGrid { cloud, cells }
     }
 
     /// The cloud it was built over.
@@ -66,10 +62,7 @@ impl<'a> KnnGrid<'a> {
 
     /// Whether the cells settle the query (else [`knn`](Self::knn) asks the tree).
     pub fn settles(&self, q: &[f64; 3], k: usize, cap: Option<f64>) -> bool {
-        let mut out = Vec::new();
-        self.cells
-            .as_ref()
-            .is_some_and(|c| c.knn(self.cloud, q, k, cap, self.first, &mut out))
+        self.cells_knn(q, k, cap, &mut Vec::new())
     }
 
     /// What [`Cloud::knn`] gives for the same arguments, exactly.
@@ -81,13 +74,16 @@ impl<'a> KnnGrid<'a> {
         scratch: &mut Vec<Neighbour<f32>>,
         out: &mut Vec<Near>,
     ) {
-        let settled = self
-            .cells
-            .as_ref()
-            .is_some_and(|c| c.knn(self.cloud, q, k, cap, self.first, out));
-        if !settled {
+        if !self.cells_knn(q, k, cap, out) {
             self.cloud.knn(q, k, cap, scratch, out);
         }
+    }
+
+    /// The cells' answer into `out`; `false` where there are none or they do not settle the query.
+    fn cells_knn(&self, q: &[f64; 3], k: usize, cap: Option<f64>, out: &mut Vec<Near>) -> bool {
+        self.cells
+            .as_ref()
+            .is_some_and(|(c, first)| c.knn(self.cloud, q, k, cap, *first, out))
     }
 }
 

@@ -264,9 +264,10 @@ impl Cells {
         // A squared distance above this has a root above `limit` (the root is computed only below it).
         let limit2 = limit * limit * (1.0 + 1e-12);
         out.clear();
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
+        let [(x0, x1), (y0, y1), (z0, z1)] = [0, 1, 2].map(|a| self.reach(c, q, limit, a));
+        for dz in z0..=z1 {
+            for dy in y0..=y1 {
+                for dx in x0..=x1 {
                     let Some(&(s, e)) = self.ranges.get(&self.key([c[0] + dx, c[1] + dy, c[2] + dz])) else {
                         continue;
                     };
@@ -286,9 +287,20 @@ impl Cells {
             }
         }
     }
+
+    /// The offsets along axis `a`, among −1, 0 and 1 from `q`'s cell `c`, of the cells that can hold a point
+    /// within `limit` of `q`: a cell lying wholly farther holds none, so skipping it leaves the gathered points
+    /// and their order as they were (one margin for the rounding of a point's cell, one more for its distance's).
+    fn reach(&self, c: [i64; 3], q: &[f64; 3], limit: f64, a: usize) -> (i64, i64) {
+        let low = self.lo[a] + c[a] as f64 * self.side;
+        let reach = limit + 2.0 * self.margin;
+        let below = if q[a] - reach < low { -1 } else { 0 };
+        let above = if q[a] + reach >= low + self.side { 1 } else { 0 };
+        (below, above)
+    }
 }
 
-/// The hash of a packed cell key, looked up 27 times a query: one multiply and a fold (the standard SipHash is
+/// The hash of a packed cell key, looked up up to 27 times a query: one multiply and a fold (the standard SipHash is
 /// made to resist crafted keys, which cell keys are not).
 #[derive(Default)]
 struct KeyHasher(u64);

@@ -1,7 +1,8 @@
 //! A uniform grid over a [`Cloud`] for the many k-nearest queries of one k that a tile makes (its inflation
 //! lists, its far noise fits): each query reads the 3 × 3 × 3 cells around it, and where those settle the
 //! answer, it is [`Cloud::knn`]'s, bit for bit, at a fraction of a tree search's cost; elsewhere the tree
-//! answers. The same cells, as wide as the patch radius, answer a cloud's ball patches ([`Cloud::ball_cells`]).
+//! answers. The same cells, as wide as the patch radius, answer a cloud's ball patches ([`Cloud::ball_cells`]);
+//! a ball narrower than a cell reads only the cells of the block it reaches.
 
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};

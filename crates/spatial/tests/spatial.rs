@@ -261,16 +261,53 @@ fn ball_patches_from_the_grid_are_those_of_the_neighbourhood_alone() {
         .map(|p| [512_345.0 + p[0] * 0.5, 4_101_234.0 + p[1] * 0.5, 210.0 + p[2] * 0.05])
         .collect();
     let orig: Vec<u64> = (0..xyz.len() as u64).map(|i| (i * 7_919) % 20_011).collect();
-    let big = Cloud::new(xyz.clone(), orig.clone());
-    let r = 0.12;
+    let (sub, pad) = assert_grid_patches_are_the_neighbourhoods(&xyz, &orig, 0.12, &[0.4, 0.7, 1.0, 1.3], 61);
+    assert!(sub > 10 && pad > 10, "subsampled {sub}, padded {pad}");
+}
+
+/// The same on a 1 cm lattice whose points lie on the cells' faces (cells as wide as 5 steps) and balls whose
+/// rims pass through lattice points, 1 to 5 steps wide: a ball narrower than a cell reads only the cells it
+/// reaches, and those hold every point on its rim.
+#[test]
+fn ball_patches_from_the_grid_keep_rims_on_cell_faces() {
+    let mut xyz = Vec::new();
+    for i in 0..45 {
+        for j in 0..45 {
+            for l in 0..3 {
+                xyz.push([
+                    612_000.0 + i as f64 * 0.01,
+                    4_200_000.0 + j as f64 * 0.01,
+                    35.0 + l as f64 * 0.01,
+                ]);
+            }
+        }
+    }
+    xyz.extend_from_within(0..300);
+    let orig: Vec<u64> = (0..xyz.len() as u64).rev().collect();
+    let scales = [0.2, 0.4, 0.6, 0.8, 1.0];
+    let (sub, pad) = assert_grid_patches_are_the_neighbourhoods(&xyz, &orig, 0.05, &scales, 7);
+    assert!(sub > 10 && pad > 10, "subsampled {sub}, padded {pad}");
+}
+
+/// Cuts 32-point ball patches of `r` times `scales` (in turn) around every `step`-th point of the cloud, from its
+/// grid, and asserts each equals the patch the centre's neighbourhood within 2 r gives as a small cloud (from
+/// the tree); returns how many were subsampled and how many padded.
+fn assert_grid_patches_are_the_neighbourhoods(
+    xyz: &[[f64; 3]],
+    orig: &[u64],
+    r: f64,
+    scales: &[f64],
+    step: usize,
+) -> (usize, usize) {
+    let big = Cloud::new(xyz.to_vec(), orig.to_vec());
     let n = 32;
     let opts = PatchOptions {
         points: n,
         shape: PatchShape::Ball { radius: r },
         seed: 3,
     };
-    let centres: Vec<u32> = (0..xyz.len() as u32).step_by(61).collect();
-    let radii: Vec<f64> = (0..centres.len()).map(|j| r * [0.4, 0.7, 1.0, 1.3][j % 4]).collect();
+    let centres: Vec<u32> = (0..xyz.len() as u32).step_by(step).collect();
+    let radii: Vec<f64> = (0..centres.len()).map(|j| r * scales[j % scales.len()]).collect();
     let mut b = PatchBatch::default();
     big.ball_patches(&centres, &radii, &opts, 2, &mut b);
     let (mut sub, mut pad) = (0, 0);
@@ -308,7 +345,7 @@ fn ball_patches_from_the_grid_are_those_of_the_neighbourhood_alone() {
         sub += (b.counts[j] as usize == n) as usize;
         pad += ((b.counts[j] as usize) < n) as usize;
     }
-    assert!(sub > 10 && pad > 10, "subsampled {sub}, padded {pad}");
+    (sub, pad)
 }
 
 fn random_points(n: usize, seed: u64, span: f64, offset: [f64; 3]) -> Vec<[f64; 3]> {

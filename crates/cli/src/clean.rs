@@ -144,6 +144,10 @@ pub struct CleanFlags {
     /// Dense outlier network: patches per point (more is slower and surer).
     #[arg(long, default_value_t = 16.0)]
     pub outlier_coverage: f64,
+    /// Outlier network: rows of each patch its input transform reads in the outlier pass, or `model` for the
+    /// model's own reading (the contamination check always reads the model's own)
+    #[arg(long, default_value_t = pointclean_pipeline::OUTLIER_STN_POINTS.to_string())]
+    pub outlier_stn_points: String,
     /// Outlier network: patch radius as a fraction of --radius [default: the fraction it was trained at]
     #[arg(long)]
     pub outlier_radius: Option<String>,
@@ -311,6 +315,7 @@ pub fn build(args: &CleanFlags, scratch: Option<PathBuf>, cancel: pointclean_pip
     settings.coverage = args.coverage;
     settings.centre_weight = check_centre_weight(args.centre_weight)?;
     settings.outlier_coverage = args.outlier_coverage;
+    settings.outlier_stn_points = parse_stn_points(&args.outlier_stn_points)?;
     settings.outlier_radius = args
         .outlier_radius
         .as_deref()
@@ -720,6 +725,17 @@ fn parse_test_factor(flag: &str, v: &str) -> Result<Option<f64>> {
     match v.parse::<f64>() {
         Ok(f) if f > 1.0 && f.is_finite() => Ok(Some(f)),
         _ => anyhow::bail!("{flag} {v}: expected a factor above 1 or `off`"),
+    }
+}
+
+/// `--outlier-stn-points`: a count of rows (at least 2), or `model`.
+fn parse_stn_points(v: &str) -> Result<Option<usize>> {
+    if v.eq_ignore_ascii_case("model") {
+        return Ok(None);
+    }
+    match v.parse::<usize>() {
+        Ok(n) if n >= 2 => Ok(Some(n)),
+        _ => anyhow::bail!("--outlier-stn-points {v}: expected a count of rows (at least 2) or `model`"),
     }
 }
 

@@ -192,6 +192,8 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
             let output = dir.path().join(format!("out-{preset}-{k}.{ext}"));
             let mut settings = Settings::new(0.0);
             crate::clean::set_iterations(&mut settings, &o.iterations, 1.0)?;
+            // The outlier pass's FLOPs are those of the reading it runs.
+            let outlier_flops = settings.outlier_reading(&outliers).flops_per_patch();
             let options = CleanOptions {
                 settings,
                 memory_limit: o.memory_limit,
@@ -203,12 +205,7 @@ pub fn run(o: &ThroughputOptions) -> Result<()> {
             std::fs::remove_file(&output).ok();
             let s = &report.seconds;
             let gflops = [
-                stage_gflops(
-                    report.outlier_patches,
-                    outliers.flops_per_patch(),
-                    s.outlier_network,
-                    report.workers,
-                ),
+                stage_gflops(report.outlier_patches, outlier_flops, s.outlier_network, report.workers),
                 stage_gflops(
                     report.denoise_patches,
                     denoise.flops_per_patch(),

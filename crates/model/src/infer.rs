@@ -372,6 +372,14 @@ impl Inference {
         &self.config
     }
 
+    /// The same weights with the quaternion STN reading `points` rows of each patch ([`Config::stn_points`];
+    /// `None`: every row), as if the model's configuration said so.
+    pub fn reading_stn(&self, points: Option<usize>) -> Inference {
+        let mut net = self.clone();
+        net.config.stn_points = points;
+        net
+    }
+
     /// Rows predicted per patch: N (dense) or 1 (centre).
     pub fn rows(&self) -> usize {
         match self.config.head {

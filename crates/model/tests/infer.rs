@@ -163,6 +163,10 @@ fn an_stn_reading_part_of_the_patch_matches_candle_and_changes_the_prediction() 
     let some = Inference::new(&part).unwrap().predict(&x, b, 2);
     let moved = all.iter().zip(&some).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
     assert!(moved > 1e-3, "reading 32 rows changes the rotation: {moved}");
+    // The engine of every row told to read 32 is the engine of the model that says so, bit for bit.
+    let told = Inference::new(&shipped_denoiser(None)).unwrap().reading_stn(Some(32));
+    assert_eq!(told.predict(&x, b, 2), some);
+    assert_eq!(told.flops_per_patch(), Inference::new(&part).unwrap().flops_per_patch());
     let flops = |net: &pointclean_model::PcpNet| Inference::new(net).unwrap().flops_per_patch();
     // The STN's point blocks 3 → 32 → 64 → 128 cost 2 × 42,176 per row read.
     assert_eq!(flops(&shipped_denoiser(None)) - flops(&part), 2.0 * 42_176.0 * 96.0);

@@ -42,7 +42,7 @@ pub mod tile;
 pub use cancel::Cancel;
 pub use checks::{ContaminationCheck, NoiseFreeCheck, CONTAMINATION_PROBES, NOISE_FREE_KEY, NOISE_FREE_SHARE};
 pub use error::{one_line, Error, Result};
-pub use network::Network;
+pub use network::{Network, OUTLIER_STN_POINTS};
 pub use noise::{noise_estimate, NoiseEstimate, NOISE_NEIGHBOURS, WIDE_NOISE_RADIUS};
 pub use outlier_tests::{
     isolated_points, off_surface_points, SpacingTest, CONTAMINATED_SHARE, ISOLATION_FACTOR, ISOLATION_K,

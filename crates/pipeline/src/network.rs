@@ -1,16 +1,25 @@
 //! A trained network ready for inference: batch-norm folded, run by [`pointclean_model::Inference`] (plain
 //! matmuls, fixed-size groups, so a patch's prediction is the same bits whichever batch it travels in).
 
+use std::borrow::Cow;
+
 use pointclean_model::{fresh, Config, Head, Inference, ModelFile, PcpNet, Stage, TrainingInfo, FORMAT_VERSION};
 
 use crate::error::Result;
 
 /// One network of the pipeline.
+#[derive(Clone)]
 pub struct Network {
     net: Inference,
     file: ModelFile,
     digest: String,
 }
+
+/// The default [`Settings::outlier_stn_points`](crate::Settings::outlier_stn_points): the outlier pass reads 32 of each patch's rows in
+/// its input transform (17.5 instead of 25.6 MFLOP per patch for the shipped classifier, trained reading all
+/// 128). Every F1 of the training-side outlier sets moves by at most 0.0002 (`docs/MODELS.md`); the contamination
+/// check keeps the model's own reading, which its share was calibrated on.
+pub const OUTLIER_STN_POINTS: usize = 32;
 
 /// Patches cut and predicted per call (activations live per group inside [`Inference`], so this only sizes the
 /// patch buffer: 512 × N × 3 floats).
@@ -58,6 +67,28 @@ impl Network {
     /// The architecture.
     pub fn config(&self) -> &Config {
         &self.file.config
+    }
+
+    /// This network with its input transform reading `points` rows of each patch ([`Config::stn_points`]):
+    /// itself where it reads as many already (or has no input transform), else a copy of its weights that does,
+    /// its configuration saying so.
+    pub fn reading_stn(&self, points: usize) -> Cow<'_, Network> {
+        let config = self.config();
+        let reads = Config {
+            stn_points: Some(points),
+            ..config.clone()
+        }
+        .stn_reads();
+        if config.qstn.is_none() || reads == config.stn_reads() {
+            return Cow::Borrowed(self);
+        }
+        let mut file = self.file.clone();
+        file.config.stn_points = Some(points);
+        Cow::Owned(Network {
+            net: self.net.reading_stn(Some(points)),
+            file,
+            digest: self.digest.clone(),
+        })
     }
 
     /// Provenance (training data, untrained flag).

@@ -1,8 +1,10 @@
 //! The per-point parameters of a run ([`Settings`]) and the networks it uses ([`Networks`]): their defaults and
 //! how the CLI's options set them.
 
+use std::borrow::Cow;
+
 use crate::airborne::Airborne;
-use crate::network::Network;
+use crate::network::{Network, OUTLIER_STN_POINTS};
 use crate::outlier_tests::{SpacingTest, CONTAMINATED_SHARE, ISOLATION_FACTOR, NOISE_BAND_FACTOR, SURFACE_FACTOR};
 use crate::predict::{CENTRE_WEIGHT, COVERAGE};
 use crate::schedule::PassSchedule;
@@ -35,6 +37,11 @@ pub struct Settings {
     /// `(1 − 0.99·ρ²)^centre_weight`, ρ its distance from the patch's centre over the patch radius (a prediction
     /// near a patch's rim sees its surroundings from one side); 0: the plain mean. Default [`CENTRE_WEIGHT`].
     pub centre_weight: f64,
+    /// Rows of each patch the outlier network's input transform reads in the outlier pass ([`Config::stn_points`](pointclean_model::Config::stn_points)):
+    /// [`OUTLIER_STN_POINTS`] by default; `None` (and in a plan written before it existed): the model's own.
+    /// The contamination check reads the model's own whatever this says: its share was calibrated so.
+    #[serde(default)]
+    pub outlier_stn_points: Option<usize>,
     /// The outlier pass's patch radius, as a fraction of `radius` (its patches can see finer detail than the
     /// denoiser's: an outlier a few spacings off the surface stands out in a small ball, `docs/MODELS.md`);
     /// `None`: the fraction the outlier network was trained at ([`Network::patch_scale`]).
@@ -91,6 +98,7 @@ impl Settings {
             threshold: 0.5,
             coverage: COVERAGE,
             outlier_coverage: 16.0,
+            outlier_stn_points: Some(OUTLIER_STN_POINTS),
             centre_weight: CENTRE_WEIGHT,
             outlier_radius: None,
             isolation: Some(ISOLATION_FACTOR),
@@ -131,6 +139,13 @@ impl Settings {
     pub(crate) fn sparse_limit(&self) -> Option<f64> {
         Some(self.spacing?.factor * self.typical_spacing?)
     }
+    /// `net` as the outlier pass runs it: its input transform reading [`outlier_stn_points`](Self::outlier_stn_points) rows of each patch
+    /// where that is set.
+    pub fn outlier_reading<'n>(&self, net: &'n Network) -> Cow<'n, Network> {
+        self.outlier_stn_points
+            .map_or(Cow::Borrowed(net), |points| net.reading_stn(points))
+    }
+
     /// The settings the outlier pass of `net` cuts its patches with.
     pub(crate) fn outlier_pass(&self, net: &Network) -> Settings {
         Settings {

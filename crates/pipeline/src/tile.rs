@@ -155,7 +155,7 @@ pub fn clean_cloud(xyz: &[[f64; 3]], networks: &Networks, settings: &Settings) -
 /// If an index of `which` is not below `xyz.len()`.
 pub fn outlier_scores_at(xyz: &[[f64; 3]], net: &Network, s: &Settings, which: &[usize]) -> Result<Vec<f32>> {
     let (cloud, dist) = whole_cloud(xyz);
-    scores_at(&cloud, &dist, net, s, which, &Cancel::default())
+    scores_at(&cloud, &dist, &s.outlier_reading(net), s, which, &Cancel::default())
 }
 
 /// [`outlier_scores_at`] on a whole cloud already indexed ([`whole_cloud`]), stopped by `cancel`.
@@ -256,8 +256,9 @@ fn outlier_stage(
     let m_net = m1 + if s.geometric_tests() { r } else { 0.0 };
     let need: Vec<bool> = tile.dist.iter().map(|&d| d <= m_net + eps).collect();
     let pass = s.outlier_pass(net);
+    let net = s.outlier_reading(net);
     let pred = predict(
-        net, &cloud, tile.xyz, tile.dist, &need, None, m_net, 0, &pass, cancel, stats,
+        &net, &cloud, tile.xyz, tile.dist, &need, None, m_net, 0, &pass, cancel, stats,
     )?;
     for i in (0..n).filter(|&i| need[i]) {
         score[i] = pred[i];

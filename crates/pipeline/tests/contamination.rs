@@ -105,3 +105,42 @@ fn on_a_cloud_not_crowded_the_noise_band_keeps_the_tails_of_heavy_noise_and_not_
     );
     assert_eq!(without.1.kept_in_noise_band, 0);
 }
+
+#[test]
+fn the_outlier_pass_reads_its_stn_rows_and_the_check_reads_the_models_own() {
+    // A crowded cloud, so that the check reads every point of it and the scores matter.
+    let pts = wave(3_000, 0.004, 1_000, 5);
+    let net = default_network(Stage::Outliers).unwrap();
+    assert_eq!(net.config().stn_points, None, "the shipped classifier reads every row");
+    let radius = auto_radius(&pts, 1.0, 640, 0).unwrap();
+    let nets = Networks {
+        outliers: Some(&net),
+        denoise: None,
+    };
+    let run = |stn: Option<usize>| {
+        let mut s = Settings::new(radius);
+        (s.threads, s.outlier_stn_points) = (2, stn);
+        let check = s.contamination_check(&net, &pts, 1.0, &Cancel::default()).unwrap();
+        (check, clean_cloud(&pts, &nets, &s).unwrap().0.score)
+    };
+    let (own_check, own) = run(None);
+    assert_eq!(Settings::new(radius).outlier_stn_points, Some(32), "the default");
+    let (check, part) = run(Some(32));
+    assert_eq!(
+        check, own_check,
+        "the check reads the model's own rows whatever the pass reads"
+    );
+    assert!(check.is_some_and(|c| c.crowded && c.points == pts.len()), "{check:?}");
+    let moved = own.iter().zip(&part).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    assert!(moved > 1e-4, "reading 32 rows changes the scores: {moved}");
+    // The same flags on most points: the reading barely moves a verdict.
+    let differ = own
+        .iter()
+        .zip(&part)
+        .filter(|(a, b)| (**a > 0.5) != (**b > 0.5))
+        .count();
+    assert!(differ * 50 < pts.len(), "{differ} verdicts of {} differ", pts.len());
+    // Reading as many rows as the model does is the model's own reading, bit for bit.
+    let (_, all) = run(Some(net.config().points));
+    assert_eq!(all, own);
+}

@@ -15,10 +15,10 @@ pub struct Network {
     digest: String,
 }
 
-/// The default [`Settings::outlier_stn_points`](crate::Settings::outlier_stn_points): the outlier pass reads 32 of each patch's rows in
-/// its input transform (17.5 instead of 25.6 MFLOP per patch for the shipped classifier, trained reading all
-/// 128). Every F1 of the training-side outlier sets moves by at most 0.0002 (`docs/MODELS.md`); the contamination
-/// check keeps the model's own reading, which its share was calibrated on.
+/// The default [`Settings::outlier_stn_points`](crate::Settings::outlier_stn_points): the outlier pass reads 32 of each patch's
+/// rows in its input transform (17.5 instead of 25.6 MFLOP per patch for the shipped classifier, trained reading
+/// all 128). Every F1 of the training-side outlier sets moves by at most 0.00015 (`docs/MODELS.md`); the
+/// contamination check keeps the model's own reading, which its share was calibrated on.
 pub const OUTLIER_STN_POINTS: usize = 32;
 
 /// Patches cut and predicted per call (activations live per group inside [`Inference`], so this only sizes the

@@ -301,7 +301,7 @@ impl Cells {
     }
 }
 
-/// The hash of a packed cell key, looked up up to 27 times a query: one multiply and a fold (the standard SipHash is
+/// The hash of a packed cell key, looked up at most 27 times a query: one multiply and a fold (the standard SipHash is
 /// made to resist crafted keys, which cell keys are not).
 #[derive(Default)]
 struct KeyHasher(u64);

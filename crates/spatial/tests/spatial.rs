@@ -270,19 +270,7 @@ fn ball_patches_from_the_grid_are_those_of_the_neighbourhood_alone() {
 /// reaches, and those hold every point on its rim.
 #[test]
 fn ball_patches_from_the_grid_keep_rims_on_cell_faces() {
-    let mut xyz = Vec::new();
-    for i in 0..45 {
-        for j in 0..45 {
-            for l in 0..3 {
-                xyz.push([
-                    612_000.0 + i as f64 * 0.01,
-                    4_200_000.0 + j as f64 * 0.01,
-                    35.0 + l as f64 * 0.01,
-                ]);
-            }
-        }
-    }
-    xyz.extend_from_within(0..300);
+    let xyz = lattice(45, 300);
     let orig: Vec<u64> = (0..xyz.len() as u64).rev().collect();
     let scales = [0.2, 0.4, 0.6, 0.8, 1.0];
     let (sub, pad) = assert_grid_patches_are_the_neighbourhoods(&xyz, &orig, 0.05, &scales, 7);
@@ -654,11 +642,11 @@ fn planned_tiles_fit_the_memory_budget() {
     assert_eq!(one.len(), 1);
 }
 
-/// A LAS-like 1 cm lattice, 30 × 30 × 3, at projected coordinates, its first 200 points twice.
-fn lattice() -> Vec<[f64; 3]> {
+/// A LAS-like 1 cm lattice, `side` × `side` × 3, at projected coordinates, its first `twice` points twice.
+fn lattice(side: usize, twice: usize) -> Vec<[f64; 3]> {
     let mut xyz = Vec::new();
-    for i in 0..30 {
-        for j in 0..30 {
+    for i in 0..side {
+        for j in 0..side {
             for l in 0..3 {
                 xyz.push([
                     612_000.0 + i as f64 * 0.01,
@@ -668,7 +656,7 @@ fn lattice() -> Vec<[f64; 3]> {
             }
         }
     }
-    xyz.extend_from_within(0..200);
+    xyz.extend_from_within(0..twice);
     xyz
 }
 
@@ -703,7 +691,7 @@ fn knn_grid_answers_as_the_tree_does_on_surfaces_lattices_and_far_queries() {
         })
         .collect();
     sphere.extend_from_within(0..300);
-    let lattice = lattice();
+    let lattice = lattice(30, 200);
     for (xyz, k, cap) in [(sphere, 100, 1.5), (lattice, 26, 0.015)] {
         let orig: Vec<u64> = (0..xyz.len() as u64).rev().collect();
         let c = Cloud::new(xyz.clone(), orig.clone());
@@ -729,7 +717,7 @@ fn knn_grid_answers_as_the_tree_does_on_surfaces_lattices_and_far_queries() {
 fn cloud_knn_is_exact_on_a_quantised_grid_full_of_ties() {
     // A LAS-like 1 cm lattice: many neighbours share the k-th distance, so the exact order must fall back to the
     // ball search; duplicates too.
-    let xyz = lattice();
+    let xyz = lattice(30, 200);
     let orig: Vec<u64> = (0..xyz.len() as u64).rev().collect();
     let c = Cloud::new(xyz.clone(), orig.clone());
     for q in xyz.iter().step_by(37) {

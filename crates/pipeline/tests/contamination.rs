@@ -92,7 +92,8 @@ fn on_a_cloud_not_crowded_the_noise_band_keeps_the_tails_of_heavy_noise_and_not_
     let without = clean_cloud(&pts, &networks, &s).unwrap();
     let count = |flags: &[bool]| flags.iter().filter(|&&f| f).count();
     let (kept, network) = (with.1.kept_in_noise_band, count(&without.0.outlier));
-    assert!(network > 400, "the network flags the tails: {network}");
+    // 296 with the outlier pass reading 32 rows of each patch (OUTLIER_STN_POINTS), 400 and more reading 128.
+    assert!(network > 200, "the network flags the tails: {network}");
     assert_eq!(
         count(&with.0.outlier) + kept,
         network,

@@ -73,17 +73,11 @@ impl Network {
     /// itself where it reads as many already (or has no input transform), else a copy of its weights that does,
     /// its configuration saying so.
     pub fn reading_stn(&self, points: usize) -> Cow<'_, Network> {
-        let config = self.config();
-        let reads = Config {
-            stn_points: Some(points),
-            ..config.clone()
-        }
-        .stn_reads();
-        if config.qstn.is_none() || reads == config.stn_reads() {
-            return Cow::Borrowed(self);
-        }
         let mut file = self.file.clone();
         file.config.stn_points = Some(points);
+        if file.config.qstn.is_none() || file.config.stn_reads() == self.config().stn_reads() {
+            return Cow::Borrowed(self);
+        }
         Cow::Owned(Network {
             net: self.net.reading_stn(Some(points)),
             file,

@@ -37,9 +37,10 @@ pub struct Settings {
     /// `(1 − 0.99·ρ²)^centre_weight`, ρ its distance from the patch's centre over the patch radius (a prediction
     /// near a patch's rim sees its surroundings from one side); 0: the plain mean. Default [`CENTRE_WEIGHT`].
     pub centre_weight: f64,
-    /// Rows of each patch the outlier network's input transform reads in the outlier pass ([`Config::stn_points`](pointclean_model::Config::stn_points)):
-    /// [`OUTLIER_STN_POINTS`] by default; `None` (and in a plan written before it existed): the model's own.
-    /// The contamination check reads the model's own whatever this says: its share was calibrated so.
+    /// Rows of each patch the outlier network's input transform reads in the outlier pass
+    /// ([`Config::stn_points`](pointclean_model::Config::stn_points)): [`OUTLIER_STN_POINTS`] by default; `None`
+    /// (and in a plan written before it existed): the model's own. The contamination check reads the model's own
+    /// whatever this says: its share was calibrated so.
     #[serde(default)]
     pub outlier_stn_points: Option<usize>,
     /// The outlier pass's patch radius, as a fraction of `radius` (its patches can see finer detail than the
@@ -139,8 +140,9 @@ impl Settings {
     pub(crate) fn sparse_limit(&self) -> Option<f64> {
         Some(self.spacing?.factor * self.typical_spacing?)
     }
-    /// `net` as the outlier pass runs it: its input transform reading [`outlier_stn_points`](Self::outlier_stn_points) rows of each patch
-    /// where that is set.
+
+    /// `net` as the outlier pass runs it: its input transform reading
+    /// [`outlier_stn_points`](Self::outlier_stn_points) rows of each patch where that is set.
     pub fn outlier_reading<'n>(&self, net: &'n Network) -> Cow<'n, Network> {
         self.outlier_stn_points
             .map_or(Cow::Borrowed(net), |points| net.reading_stn(points))

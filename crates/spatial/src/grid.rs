@@ -23,6 +23,16 @@ const CELL_OVER_KTH: f64 = 1.25;
 /// a surface, a quarter of its volume): where those hold its answer, the rest are never selected or sorted.
 const GATHER_OVER_KTH: f64 = 1.5;
 
+/// Bits of each of a cell key's three fields (x, y, z from the highest).
+const FIELD_BITS: u32 = 21;
+const FIELD_MASK: u64 = (1 << FIELD_BITS) - 1;
+
+/// A cell index's field of a key, offset by one so that the block around a cell on the low faces has no
+/// negative index.
+fn field(v: i64) -> u64 {
+    (v + 1) as u64 & FIELD_MASK
+}
+
 /// Clouds of fewer points cut their ball patches from the tree alone (a grid would not pay for itself).
 const BALL_GRID_POINTS: usize = 4096;
 
@@ -42,8 +52,13 @@ pub(crate) struct Cells {
     side: f64,
     /// How far a point's cell can be off its coordinates by rounding, in file units.
     margin: f64,
-    /// Cell key → range of `order`.
-    ranges: HashMap<u64, (u32, u32), BuildHasherDefault<KeyHasher>>,
+    /// Column key (a cell key without its z) → range of `layers`: a query looks up each column of its block
+    /// once, not each cell.
+    columns: HashMap<u64, (u32, u32), BuildHasherDefault<KeyHasher>>,
+    /// The occupied cells by key (column, then z): their z field and the start of their points in `order`,
+    /// and one more entry whose start is the end of the last cell's. A column's cells, and their points, are
+    /// consecutive, so the cells of a z range are one run of `order`.
+    layers: Vec<(u32, u32)>,
     /// Point indices by cell, and their coordinates.
     order: Vec<u32>,
     xyz: Vec<[f64; 3]>,
@@ -131,22 +146,38 @@ impl Cells {
             lo,
             side,
             margin: 1e-9 * (reach + side),
-            ranges: HashMap::default(),
+            columns: HashMap::default(),
+            layers: Vec::new(),
             order: (0..n as u32).collect(),
             xyz: Vec::with_capacity(n),
         };
         let keys: Vec<u64> = xyz.iter().map(|p| cells.key(cells.cell(p))).collect();
         cells.order.sort_unstable_by_key(|&i| (keys[i as usize], i));
         cells.xyz.extend(cells.order.iter().map(|&i| xyz[i as usize]));
-        let mut start = 0;
-        for j in 1..=n {
-            let key = keys[cells.order[start] as usize];
-            if j == n || keys[cells.order[j] as usize] != key {
-                cells.ranges.insert(key, (start as u32, j as u32));
-                start = j;
-            }
-        }
+        let sorted: Vec<u64> = cells.order.iter().map(|&i| keys[i as usize]).collect();
+        cells.index_columns(&sorted);
         Some(cells)
+    }
+
+    /// `columns` and `layers` from the points' keys in `order`.
+    fn index_columns(&mut self, sorted: &[u64]) {
+        let mut first = 0;
+        for (j, &key) in sorted.iter().enumerate() {
+            if j > 0 && key == sorted[j - 1] {
+                continue;
+            }
+            if j > 0 && key >> FIELD_BITS != sorted[j - 1] >> FIELD_BITS {
+                let column = (first as u32, self.layers.len() as u32);
+                self.columns.insert(sorted[j - 1] >> FIELD_BITS, column);
+                first = self.layers.len();
+            }
+            self.layers.push(((key & FIELD_MASK) as u32, j as u32));
+        }
+        if let Some(&key) = sorted.last() {
+            self.columns
+                .insert(key >> FIELD_BITS, (first as u32, self.layers.len() as u32));
+        }
+        self.layers.push((0, sorted.len() as u32));
     }
 
     /// Cells as wide as `radius` for the ball queries of radius up to it ([`Cloud::ball_patches`]).
@@ -195,9 +226,7 @@ impl Cells {
     }
 
     fn key(&self, c: [i64; 3]) -> u64 {
-        // Offset by one so that the block around a cell on the low faces has no negative index.
-        c.iter()
-            .fold(0u64, |key, &v| (key << 21) | ((v + 1) as u64 & 0x1F_FFFF))
+        c.iter().fold(0u64, |key, &v| (key << FIELD_BITS) | field(v))
     }
 
     /// The answer from the block of cells around `q`, into `out`; `false` where the block does not settle it.
@@ -266,27 +295,38 @@ impl Cells {
         let limit2 = limit * limit * (1.0 + 1e-12);
         out.clear();
         let [(x0, x1), (y0, y1), (z0, z1)] = [0, 1, 2].map(|a| self.reach(c, q, limit, a));
-        for dz in z0..=z1 {
-            for dy in y0..=y1 {
-                for dx in x0..=x1 {
-                    let Some(&(s, e)) = self.ranges.get(&self.key([c[0] + dx, c[1] + dy, c[2] + dz])) else {
-                        continue;
-                    };
-                    for j in s as usize..e as usize {
-                        let d2 = exact_dist2(q, &self.xyz[j]);
-                        if d2 <= limit2 {
-                            let dist = d2.sqrt();
-                            if dist <= limit {
-                                out.push(Near {
-                                    index: self.order[j],
-                                    dist,
-                                });
-                            }
-                        }
-                    }
+        let (z_low, z_high) = (field(c[2] + z0) as u32, field(c[2] + z1) as u32);
+        for dy in y0..=y1 {
+            for dx in x0..=x1 {
+                let column = (field(c[0] + dx) << FIELD_BITS) | field(c[1] + dy);
+                let Some(&(f, e)) = self.columns.get(&column) else {
+                    continue;
+                };
+                let (f, e) = (f as usize, e as usize);
+                let layers = &self.layers[f..e];
+                let a = f + layers.partition_point(|l| l.0 < z_low);
+                let b = f + layers.partition_point(|l| l.0 <= z_high);
+                if a < b {
+                    let range = self.layers[a].1 as usize..self.layers[b].1 as usize;
+                    self.gather_range(range, q, limit, limit2, out);
                 }
             }
         }
+    }
+
+    /// The points of `range` (of `order`) within `limit` of `q` (`limit2` its square, rounded up), appended to
+    /// `out` in order. Without a branch per point: about half of a block's points are within the limit, in no
+    /// pattern a branch predictor could follow. Every point is written and the length moves past the kept ones.
+    fn gather_range(&self, range: std::ops::Range<usize>, q: &[f64; 3], limit: f64, limit2: f64, out: &mut Vec<Near>) {
+        let mut len = out.len();
+        out.resize(len + range.len(), Near { index: 0, dist: 0.0 });
+        for (&p, &index) in self.xyz[range.clone()].iter().zip(&self.order[range]) {
+            let d2 = exact_dist2(q, &p);
+            let dist = d2.sqrt();
+            out[len] = Near { index, dist };
+            len += usize::from((d2 <= limit2) & (dist <= limit));
+        }
+        out.truncate(len);
     }
 
     /// The offsets along axis `a`, among −1, 0 and 1 from `q`'s cell `c`, of the cells that can hold a point

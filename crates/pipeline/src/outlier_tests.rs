@@ -57,7 +57,7 @@ pub const ISOLATION_FACTOR: f64 = 3.0;
 /// the points its network kept, so its flags are the network's plus this function's on those points.
 pub fn isolated_points(xyz: &[[f64; 3]], radius: f64, factor: f64, threads: usize) -> Vec<bool> {
     let (cloud, dist) = whole_cloud(xyz);
-    isolation(&cloud, &dist, 0.0, radius, factor, threads)
+    isolation(&cloud, &dist, 0.0, radius, factor, threads, None)
 }
 
 /// The distance of the [`ISOLATION_K`]-th nearest other point in `near` (a k-NN list that starts with the point
@@ -78,20 +78,20 @@ fn isolation_distance(near: &[Near], cap: f64) -> f64 {
 /// a radius filter whose radius follows the local density, so that it means the same on a dense shape and a
 /// sparse LIDAR tile, and that leaves alone a sparse region whose points are all as far apart (they are the
 /// network's to judge), and points among duplicates (a typical distance of 0). It reads r from a point, within
-/// any head's outlier reach.
-pub(crate) fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor: f64, threads: usize) -> Vec<bool> {
+/// any head's outlier reach. Where the off-surface test's `offsets` of the same points are given, their
+/// spacings are the isolation distances (the same neighbour within the same cap), not searched again.
+pub(crate) fn isolation(
+    cloud: &Cloud,
+    dist: &[f64],
+    margin: f64,
+    r: f64,
+    factor: f64,
+    threads: usize,
+    offsets: Option<&SurfaceOffsets>,
+) -> Vec<bool> {
     let cap = 0.5 * r;
-    let (own, reference) = (
-        KnnGrid::new(cloud, ISOLATION_K + 1),
-        KnnGrid::new(cloud, ISOLATION_REFERENCE),
-    );
-    let gap = par_map_with(dist.len(), threads, KnnScratch::default, |(scratch, near), j| {
-        if dist[j] > margin + cap {
-            return f64::NAN;
-        }
-        own.knn(&cloud.xyz()[j], ISOLATION_K + 1, Some(cap), scratch, near);
-        isolation_distance(near, cap)
-    });
+    let gap = isolation_distances(cloud, dist, margin, cap, threads, offsets);
+    let reference = KnnGrid::new(cloud, ISOLATION_REFERENCE);
     par_map_with(dist.len(), threads, KnnScratch::default, |(scratch, near), i| {
         if dist[i] > margin {
             return false;
@@ -100,6 +100,33 @@ pub(crate) fn isolation(cloud: &Cloud, dist: &[f64], margin: f64, r: f64, factor
         let typical = lower_median(near.iter().map(|m| gap[m.index as usize]));
         // Where most neighbours are duplicates the typical distance is 0 and says nothing: no verdict.
         typical > 0.0 && gap[i] > factor * typical
+    })
+}
+
+/// The isolation distance (capped at `cap`) of each point within `margin` + `cap` of the core (`NaN` elsewhere):
+/// the spacings of `offsets` where given.
+fn isolation_distances(
+    cloud: &Cloud,
+    dist: &[f64],
+    margin: f64,
+    cap: f64,
+    threads: usize,
+    offsets: Option<&SurfaceOffsets>,
+) -> Vec<f64> {
+    if let Some(o) = offsets {
+        assert!(
+            o.local.len() == dist.len() && o.cap == cap,
+            "offsets of the same points and cap"
+        );
+        return o.local.iter().map(|&(_, spacing)| spacing).collect();
+    }
+    let own = KnnGrid::new(cloud, ISOLATION_K + 1);
+    par_map_with(dist.len(), threads, KnnScratch::default, |(scratch, near), j| {
+        if dist[j] > margin + cap {
+            return f64::NAN;
+        }
+        own.knn(&cloud.xyz()[j], ISOLATION_K + 1, Some(cap), scratch, near);
+        isolation_distance(near, cap)
     })
 }
 
@@ -238,4 +265,53 @@ pub(crate) fn in_noise_band(offsets: &SurfaceOffsets, queries: &[[f64; 3]], fact
         let typical = lower_median(near.iter().map(|m| local[m.index as usize].0));
         typical > 0.0 && offset <= factor * typical
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use pointclean_spatial::{Cloud, SplitMix64};
+
+    use super::{isolation, isolation_distances, SurfaceOffsets};
+
+    #[test]
+    fn the_off_surface_spacings_are_the_isolation_distances() {
+        // A noisy wavy sheet with duplicates, a sparse corner and strays, its core a band of it: every point's
+        // isolation distance, searched on its own or read from the offsets, is the same to the bit (NaN beyond
+        // the margin).
+        let mut rng = SplitMix64::new(11);
+        let mut xyz: Vec<[f64; 3]> = (0..20_000)
+            .map(|_| {
+                let (x, y) = (rng.uniform(), rng.uniform());
+                let sparse = x > 0.8 && y > 0.8;
+                if sparse && rng.uniform() < 0.9 {
+                    return [x * 0.8, y, 0.0];
+                }
+                [x, y, 0.05 * (6.0 * x).sin() + 0.002 * (rng.uniform() - 0.5)]
+            })
+            .collect();
+        xyz.extend_from_within(0..500);
+        xyz.extend((0..50).map(|_| {
+            let (x, y) = (0.3 + 0.4 * rng.uniform(), rng.uniform());
+            [x, y, 0.05 * (6.0 * x).sin() + 0.03]
+        }));
+        let cloud = Cloud::new(xyz.clone(), (0..xyz.len() as u64).collect());
+        let dist: Vec<f64> = xyz
+            .iter()
+            .map(|p| (p[0] - 0.5).abs().max(0.0) - 0.2)
+            .map(|d| d.max(0.0))
+            .collect();
+        let (margin, r) = (0.05, 0.1);
+        let offsets = SurfaceOffsets::new(&cloud, &dist, margin, r, 2);
+        let searched = isolation_distances(&cloud, &dist, margin, 0.5 * r, 2, None);
+        let read = isolation_distances(&cloud, &dist, margin, 0.5 * r, 2, Some(&offsets));
+        let bits = |v: &[f64]| v.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&searched), bits(&read));
+        assert!(
+            searched.iter().filter(|d| d.is_nan()).count() > 1000,
+            "some points lie beyond the margin"
+        );
+        let flags = isolation(&cloud, &dist, margin, r, 3.0, 2, None);
+        assert_eq!(flags, isolation(&cloud, &dist, margin, r, 3.0, 2, Some(&offsets)));
+        assert!(flags.iter().any(|&f| f), "the strays are isolated");
+    }
 }

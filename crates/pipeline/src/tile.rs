@@ -292,11 +292,11 @@ fn geometric_tests(
     );
     let sub_dist: Vec<f64> = kept.iter().map(|&i| tile.dist[i]).collect();
     let none = || vec![false; kept.len()];
-    let isolated = s
-        .isolation
-        .map_or_else(none, |f| isolation(&sub, &sub_dist, margin, r, f, s.threads));
     let offsets = (s.off_surface.is_some() || s.band_factor().is_some())
         .then(|| SurfaceOffsets::new(&sub, &sub_dist, margin, r, s.threads));
+    let isolated = s.isolation.map_or_else(none, |f| {
+        isolation(&sub, &sub_dist, margin, r, f, s.threads, offsets.as_ref())
+    });
     let off = match (s.off_surface, &offsets) {
         (Some(f), Some(o)) => off_surface(o, &sub_dist, margin, f, s.threads),
         _ => none(),

@@ -295,11 +295,7 @@ mod tests {
             [x, y, 0.05 * (6.0 * x).sin() + 0.03]
         }));
         let cloud = Cloud::new(xyz.clone(), (0..xyz.len() as u64).collect());
-        let dist: Vec<f64> = xyz
-            .iter()
-            .map(|p| (p[0] - 0.5).abs().max(0.0) - 0.2)
-            .map(|d| d.max(0.0))
-            .collect();
+        let dist: Vec<f64> = xyz.iter().map(|p| ((p[0] - 0.5).abs() - 0.2).max(0.0)).collect();
         let (margin, r) = (0.05, 0.1);
         let offsets = SurfaceOffsets::new(&cloud, &dist, margin, r, 2);
         let searched = isolation_distances(&cloud, &dist, margin, 0.5 * r, 2, None);

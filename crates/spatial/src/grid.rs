@@ -298,7 +298,7 @@ impl Cells {
         let (z_low, z_high) = (field(c[2] + z0) as u32, field(c[2] + z1) as u32);
         for dy in y0..=y1 {
             for dx in x0..=x1 {
-                let column = (field(c[0] + dx) << FIELD_BITS) | field(c[1] + dy);
+                let column = self.key([c[0] + dx, c[1] + dy, c[2]]) >> FIELD_BITS;
                 let Some(&(f, e)) = self.columns.get(&column) else {
                     continue;
                 };

@@ -148,36 +148,40 @@ impl Cells {
             margin: 1e-9 * (reach + side),
             columns: HashMap::default(),
             layers: Vec::new(),
-            order: (0..n as u32).collect(),
+            order: Vec::new(),
             xyz: Vec::with_capacity(n),
         };
-        let keys: Vec<u64> = xyz.iter().map(|p| cells.key(cells.cell(p))).collect();
-        cells.order.sort_unstable_by_key(|&i| (keys[i as usize], i));
+        // Points by (cell key, index), the keys sorted beside them.
+        let mut keyed: Vec<(u64, u32)> = (0..n as u32)
+            .map(|i| (cells.key(cells.cell(&xyz[i as usize])), i))
+            .collect();
+        keyed.sort_unstable();
+        cells.order = keyed.iter().map(|&(_, i)| i).collect();
         cells.xyz.extend(cells.order.iter().map(|&i| xyz[i as usize]));
-        let sorted: Vec<u64> = cells.order.iter().map(|&i| keys[i as usize]).collect();
-        cells.index_columns(&sorted);
+        cells.index_columns(&keyed);
         Some(cells)
     }
 
-    /// `columns` and `layers` from the points' keys in `order`.
-    fn index_columns(&mut self, sorted: &[u64]) {
+    /// `columns` and `layers` from the points' (key, index) in `order`.
+    fn index_columns(&mut self, keyed: &[(u64, u32)]) {
+        let column = |j: usize| keyed[j].0 >> FIELD_BITS;
         let mut first = 0;
-        for (j, &key) in sorted.iter().enumerate() {
-            if j > 0 && key == sorted[j - 1] {
+        for (j, &(key, _)) in keyed.iter().enumerate() {
+            if j > 0 && key == keyed[j - 1].0 {
                 continue;
             }
-            if j > 0 && key >> FIELD_BITS != sorted[j - 1] >> FIELD_BITS {
-                let column = (first as u32, self.layers.len() as u32);
-                self.columns.insert(sorted[j - 1] >> FIELD_BITS, column);
+            if j > 0 && column(j) != column(j - 1) {
+                self.columns
+                    .insert(column(j - 1), (first as u32, self.layers.len() as u32));
                 first = self.layers.len();
             }
             self.layers.push(((key & FIELD_MASK) as u32, j as u32));
         }
-        if let Some(&key) = sorted.last() {
+        if !keyed.is_empty() {
             self.columns
-                .insert(key >> FIELD_BITS, (first as u32, self.layers.len() as u32));
+                .insert(column(keyed.len() - 1), (first as u32, self.layers.len() as u32));
         }
-        self.layers.push((0, sorted.len() as u32));
+        self.layers.push((0, keyed.len() as u32));
     }
 
     /// Cells as wide as `radius` for the ball queries of radius up to it ([`Cloud::ball_patches`]).
